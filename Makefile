@@ -23,7 +23,7 @@ demo: $(STAMP)
 
 # The chapter 2 PID baselines offline (figures 2-7, 2-8, 2-9).
 baselines: $(STAMP)
-	$(PY) -m controller.baselines --out out/baselines
+	$(PY) -m controller.cli.baselines --out out/baselines
 
 # Host suite, then the HIL suite on a real vcan0 (natively, or in the QEMU guest).
 test: $(STAMP)
@@ -36,8 +36,11 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_step.py
 	$(PY) benchmarks/bench_hil.py --duration 60 --rate 1000
 
+# ruff, then the import contracts of the layers (.importlinter) and the generated headers.
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/lint-imports --no-cache
+	$(PY) firmware_ref/gen_header.py --check
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

@@ -3,14 +3,14 @@
     python benchmarks/bench_hil.py [--duration 60] [--rate 1000] [--transport auto]
         [--rt-priority 10] [--task ramp] [--controller static] [--out out/bench_hil]
 
-Runs one real-time HIL scenario (`controller.hil.run_hil`) on the best transport here
+Runs one real-time HIL scenario (`controller.bench.hil.run_hil`) on the best transport here
 (vcan0 if the kernel has SocketCAN, else udp_multicast on loopback in a private network
 namespace) and prints: deadline misses, turnaround (FEEDBACK received -> FORCE_CMD sent)
 p50 / p99 / p99.9 / max, compute time and wake-up lateness, the loop round trip seen by
 the drive, CPU per node (getrusage of each process) and the bus load of the frame
-schedule (`controller.busload`) next to the frames actually logged. As root the nodes run
+schedule (`controller.bus.busload`) next to the frames actually logged. As root the nodes run
 SCHED_FIFO (--rt-priority, 0 = normal scheduling). With --sentinel, stall sentinels (one
-per CPU, SCHED_FIFO 99, `controller.stall_sentinel`) split the misses into those of the
+per CPU, SCHED_FIFO 99, `controller.bench.stall_sentinel`) split the misses into those of the
 loop and those during platform stalls (every CPU unavailable at once); off by default,
 since their wake-ups perturb the loop being measured (here about twice the misses).
 """
@@ -21,12 +21,14 @@ import argparse
 import os
 import sys
 
-from controller.cli import add_scenario_arguments, scenario_from_args
-from controller.hil import HilConfig, run_hil
+from controller.bench.hil import HilConfig, run_hil
+from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
+from controller.runtime.timing import LatencyStats
 
 
-def _row(name: str, st: dict, keys: tuple[str, ...] = ("p50", "p99", "p99_9", "max")) -> str:
-    return f"{name:<28}" + "".join(f"{k:>7} {st[k]:>8.1f}" for k in keys)
+def _row(name: str, st: LatencyStats) -> str:
+    return f"{name:<28}" + "".join(f"{k:>7} {getattr(st, k):>8.1f}"
+                                   for k in ("p50", "p99", "p99_9", "max"))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -52,44 +54,46 @@ def main(argv: list[str] | None = None) -> int:
                     timeout=3 * s.duration + 120)
     res = run_hil(cfg, args.out, notice=lambda m: print(m, file=sys.stderr))
     m = res.summary
-    n = m["n_steps"]
-    print(f"HIL {m['hil']['mode']} on {m['hil']['bus']} ({m['hil']['transport']}), "
-          f"{s.task}/{s.controller}, {n} cycles at {s.rate_hz:g} Hz "
+    print(f"HIL {m.hil.mode} on {m.hil.bus} ({m.hil.transport}), "
+          f"{s.task}/{s.controller}, {m.n_steps} cycles at {s.rate_hz:g} Hz "
           f"({s.duration:g} s), SCHED_FIFO {args.rt_priority or 'off'}, "
           f"{os.cpu_count()} CPUs")
-    print(f"deadline misses: {m['deadline_misses']} ({100 * m['deadline_miss_fraction']:.3f} %)"
-          f", first late ticks {m['late_ticks'][:8]}")
-    a, st = m["miss_attribution"], m["platform_stalls"]
-    if a["available"]:
+    print(f"deadline misses: {m.deadline_misses} ({100 * m.deadline_miss_fraction:.3f} %)"
+          f", first late ticks {m.late_ticks[:8]}")
+    a, st = m.miss_attribution, m.platform_stalls
+    if a.available:
         sent = "; ".join(f"CPU {x['cpu']} p99 {x['lateness_us']['p99']:.0f} max "
-                         f"{x['lateness_us']['max']:.0f} us" for x in st["sentinels"])
-        print(f"  by the loop {a['loop_misses']}, in platform stalls {a['platform_misses']} "
-              f"(stall sentinels SCHED_FIFO 99: {st['intervals']} stalls on all CPUs at once, "
-              f"max {st['ms_max']:.2f} ms; sentinel lateness {sent})")
+                         f"{x['lateness_us']['max']:.0f} us" for x in st.sentinels)
+        print(f"  by the loop {len(a.loop)}, in platform stalls {len(a.platform)} "
+              f"(stall sentinels SCHED_FIFO 99: {st.intervals} stalls on all CPUs at once, "
+              f"max {st.ms_max:.2f} ms; sentinel lateness {sent})")
     else:
-        print(f"  not attributed: {a['reason']}")
+        print(f"  not attributed: {a.reason}")
     print("latencies [us]:")
-    print(_row("  turnaround (controller)", m["turnaround_us"]))
-    print(_row("  compute (controller)", m["compute_us"]["controller"]))
-    print(_row("  compute (drive)", m["compute_us"]["drive"]))
-    print(_row("  wake-up lateness (drive)", m["wakeup_lateness_us"]))
-    print(_row("  loop round trip (drive)", m["loop_rtt_us"]))
+    print(_row("  turnaround (controller)", m.turnaround_us))
+    print(_row("  compute (controller)", m.compute_us.controller))
+    print(_row("  compute (drive)", m.compute_us.drive))
+    print(_row("  wake-up lateness (drive)", m.wakeup_lateness_us))
+    print(_row("  loop round trip (drive)", m.loop_rtt_us))
     print("CPU per node (user + sys over the node's lifetime):")
-    for node, c in m["cpu"].items():
-        busy = c["user_s"] + c["sys_s"]
-        print(f"  {node:<12} {busy:7.2f} s = {100 * busy / c['loop_s']:5.1f} % of its "
-              f"{c['loop_s']:.1f} s")
-    b = m["bus_load"]
-    print(f"bus load of the schedule: {b['bits_per_cycle']:.1f} bits/cycle (worst-case "
-          f"stuffing) = {100 * b['load_500k']:.1f} % at 500 kbit/s, {100 * b['load_1M']:.1f} % "
-          f"at 1 Mbit/s; logged {b['frames_logged']} frames = {b['frames_per_s_logged']:.0f}/s")
-    f = m["frames"]
-    print(f"frames rejected / lost: drive {f['drive']['rejected_total']} / {f['drive']['lost']}"
-          f", controller {f['controller']['rejected_total']} / {f['controller']['lost']}")
-    print(f"faults: controller {[(e['fault'], e['tick']) for e in m['faults']['controller']]}"
-          f", drive {m['faults']['drive']}")
-    print(f"tracking (second half): max |e| {100 * m['max_abs_error_m']:.4f} cm, "
-          f"rms {100 * m['rms_error_m']:.4f} cm; outputs in {res.out}/")
+    for node in ("drive", "controller", "logger"):
+        c = getattr(m.cpu, node)
+        busy = c.user_s + c.sys_s
+        print(f"  {node:<12} {busy:7.2f} s = {100 * busy / c.loop_s:5.1f} % of its "
+              f"{c.loop_s:.1f} s")
+    b = m.bus_load
+    print(f"bus load of the schedule: {b.bits_per_cycle:.1f} bits/cycle (worst-case "
+          f"stuffing) = {100 * b.load_500k:.1f} % at 500 kbit/s, {100 * b.load_1M:.1f} % "
+          f"at 1 Mbit/s; logged {b.frames_logged} frames = {b.frames_per_s_logged:.0f}/s")
+    f = m.frames
+    d, c = f.drive, f.controller
+    print(f"frames rejected / lost: drive {d.rejected_total if d else '-'} / "
+          f"{d.lost if d else '-'}, controller {c.rejected_total if c else '-'} / "
+          f"{c.lost if c else '-'}")
+    print(f"faults: controller {[(e.fault, e.tick) for e in m.faults.controller]}"
+          f", drive {m.faults.drive}")
+    print(f"tracking (second half): max |e| {100 * m.metrics.max_abs_error_m:.4f} cm, "
+          f"rms {100 * m.metrics.rms_error_m:.4f} cm; outputs in {res.out}/")
     return 0
 
 

@@ -15,10 +15,10 @@ import time
 
 import numpy as np
 
-from controller.closed_loop import run_closed_loop
-from controller.pid import PID
-from controller.trajectory import Reference, task
-from plant_emulator.reference import RadauPlant
+from controller.bench.closed_loop import run_closed_loop
+from controller.law.pid import PID
+from controller.law.reference import Reference, task
+from plant_emulator.radau import RadauPlant
 from plant_emulator.stepper import Plant, PlantState
 
 

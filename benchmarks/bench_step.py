@@ -17,19 +17,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from controller.adaptive import AdaptiveCompensator
-from controller.base import RefSample
-from controller.firmware import (
-    FIRMWARE_DIR,
-    CInput,
-    COutput,
-    CState,
-    CStep,
-    build,
-    parse_vectors,
-)
-from controller.fixed_adaptive import fc_step
-from controller.qformat import FX
+from controller.fixed.c_step import FIRMWARE_DIR, CInput, COutput, CState, CStep, build
+from controller.fixed.qformat import FX
+from controller.fixed.step import fc_step
+from controller.fixed.vectors import parse_vectors
+from controller.law.adaptive import AdaptiveCompensator
+from controller.law.base import RefSample
 
 TARGET_NS = 1000.0
 

@@ -9,9 +9,9 @@ import argparse
 import os
 import time
 
-from controller.params import ControllerParams
-from controller.scenario import Scenario
-from controller.sweep import run_sweep
+from controller.analysis.sweep import run_sweep
+from controller.bench.scenario import Scenario
+from controller.law.params import ControllerParams
 
 
 def main() -> None:

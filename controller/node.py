@@ -2,9 +2,9 @@
 
 For each valid FEEDBACK(k) (tick unwrapped from its 8-bit counter, starting from the
 first one seen) the node computes the step at t = k dt against the reference and sends
-FORCE_CMD echoing k; CTRL_TELEMETRY pages and CTRL_STATUS follow on the phases of
-`controller.busload.hil_schedule` (snapshot latched at k % 10 == 0, pages at 1..4,
-status at 5). Per cycle it records turnaround (FEEDBACK returned by recv -> FORCE_CMD
+FORCE_CMD echoing k; CTRL_TELEMETRY pages and CTRL_STATUS follow on the phases of the
+DBC's schedule (`controller.bus.schedule`: snapshot latched at k % 10 == 0, pages at
+1..4, status at 5). Per cycle it records turnaround (FEEDBACK returned by recv -> FORCE_CMD
 sent) and compute time (recv -> just before send), both `time.perf_counter_ns`.
 
 Faults (`LATCHED`): no valid FEEDBACK for `stale_cycles` periods (or `stale_timeout` s),
@@ -21,22 +21,28 @@ from __future__ import annotations
 
 import logging
 import math
-import resource
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
 
-from controller import frames
-from controller.base import Controller
-from controller.busload import hil_schedule
-from controller.closed_loop import controller_reference
-from controller.node_runtime import Stop, write_outputs
-from controller.receiver import Receiver
-from controller.scenario import Scenario, build_controller
-from controller.timing import ClockMap, gc_paused, latency_stats, now_ns
-from controller.trajectory import PersistentExcitation, Reference, task
+from controller.bus import frames, schedule
+from controller.bus.counters import TICK_MODULUS, unwrap_tick
+from controller.bus.receiver import Receiver
+from controller.bus.report import NodeSummary, cpu_times
+from controller.fixed.registry import ControlSpec, build_controller
+from controller.law.base import Controller
+from controller.law.reference import reference_for
+from controller.runtime.process import Stop, write_outputs
+from controller.runtime.timing import (
+    ClockMap,
+    LatencyStats,
+    busy_wait,
+    gc_paused,
+    latency_stats,
+    now_ns,
+)
 
 log = logging.getLogger("controller")
 
@@ -45,6 +51,30 @@ BASE_COLUMNS = ("tick", "t", "x_meas", "v_meas", "xd", "vd", "xd_nom", "u", "u_s
 TELEMETRY_KEYS = {frames.TelemetryItem.B_HAT: "b_hat", frames.TelemetryItem.ALPHA0_HAT:
                   "alpha0_hat", frames.TelemetryItem.ALPHA1_HAT: "alpha1_hat",
                   frames.TelemetryItem.F_HAT: "f_hat"}
+
+
+@dataclass(frozen=True)
+class FaultEvent:
+    """A fault the controller latched: tick, fault flag name, reason, instant (perf ns)."""
+
+    tick: int
+    fault: str
+    reason: str
+    t_ns: int
+
+
+@dataclass(frozen=True)
+class ControllerSummary(NodeSummary):
+    """controller.json: the node's counts, latencies and faults."""
+
+    controller: str = ""
+    cycles: int = 0
+    last_tick: int | None = None
+    latched: str | None = None
+    fault_events: list[FaultEvent] = field(default_factory=list)
+    behind: int = 0
+    turnaround_us: LatencyStats | None = None
+    rx_queue_us: LatencyStats | None = None
 
 
 @dataclass(frozen=True)
@@ -63,11 +93,11 @@ class Limits:
 
 @dataclass(frozen=True)
 class NodeConfig:
-    """The control law (a Scenario: task, controller, rate, p.e., parameters) and the
+    """The control law (task, controller, rate, p.e., parameters, arithmetic) and the
     node's supervision settings. `ticks`: stop after answering tick ticks - 1 (None: run
     until stopped); `idle_exit`: stop after that many seconds without any frame."""
 
-    scenario: Scenario
+    spec: ControlSpec
     ticks: int | None = None
     stale_cycles: int = 10
     stale_timeout: float | None = None
@@ -77,7 +107,7 @@ class NodeConfig:
 
     @property
     def dt(self) -> float:
-        return 1.0 / self.scenario.rate_hz
+        return self.spec.dt
 
     @property
     def stale_s(self) -> float:
@@ -95,31 +125,24 @@ def parse_overrun(text: str) -> tuple[int, int]:
     return tick, us
 
 
-def busy_wait(ns: int) -> None:
-    """Spin on the CPU for `ns` (an injected compute overrun: it keeps the CPU busy)."""
-    end = now_ns() + ns
-    while now_ns() < end:
-        pass
-
-
 class ControlLaw:
-    """The scenario's controller and reference, stepped at t = tick * dt."""
+    """The spec's controller and reference, stepped at t = tick * dt."""
 
-    def __init__(self, scenario: Scenario) -> None:
-        self.dt = 1.0 / scenario.rate_hz
-        self.scenario = scenario
-        self.controller: Controller = build_controller(scenario)
-        self.reference = Reference(task(scenario.task), PersistentExcitation(scenario.pe))
+    def __init__(self, spec: ControlSpec) -> None:
+        self.dt = spec.dt
+        self.spec = spec
+        self.controller: Controller = build_controller(spec)
+        self.reference = spec.reference()
         self.telemetry_keys = list(self.controller.telemetry())
 
     def reset(self) -> None:
-        self.controller = build_controller(self.scenario)
+        self.controller = build_controller(self.spec)
 
     def step(self, tick: int, x: float, v: float) -> tuple[float, float, float, float]:
         """(u, xd, vd, xd_nom) of tick `tick`."""
         t = tick * self.dt
         ref = self.reference.sample(t)
-        u = self.controller.step(x, v, controller_reference(self.controller, self.reference, t))
+        u = self.controller.step(x, v, reference_for(self.controller, self.reference, t))
         return u, ref.xd, ref.vd, self.reference.nominal(t).xd
 
 
@@ -128,14 +151,15 @@ class ControllerNode:
 
     def __init__(self, bus: can.BusABC, cfg: NodeConfig) -> None:
         self.bus, self.cfg = bus, cfg
-        self.law = ControlLaw(cfg.scenario)
+        self.law = ControlLaw(cfg.spec)
         self.rx = Receiver("controller", {frames.FORCE_CMD_ID, frames.CTRL_STATUS_ID,
                                           frames.TELEMETRY_ID}, log)
         self.clock = ClockMap()
         self.period_ns = round(1e9 * cfg.dt)
+        self.heartbeat_ns = schedule.STATUS_PERIOD * self.period_ns  # CTRL_STATUS while faulted
         self.mode = frames.Mode.INIT
         self.latched: frames.Fault = frames.Fault(0)
-        self.fault_events: list[dict[str, object]] = []
+        self.fault_events: list[FaultEvent] = []
         self.flags = frames.Fault(0)
         self.tick: int | None = None  # newest valid feedback tick (unwrapped)
         self.last_valid_ns: int | None = None
@@ -149,7 +173,6 @@ class ControllerNode:
         self.behind = 0
         self.rows: list[tuple[object, ...]] = []
         self.columns = (*BASE_COLUMNS, *self.law.telemetry_keys)
-        self.schedule = {f.name: f for f in hil_schedule()}
         self.drive_mode: frames.Mode | None = None
         self.t_start = time.monotonic()
         self.loop_s = 0.0
@@ -158,7 +181,7 @@ class ControllerNode:
 
     def warm_up(self) -> None:
         """Run every per-cycle code path once off the bus, so cycle 0 is not slower."""
-        law = ControlLaw(self.cfg.scenario)
+        law = ControlLaw(self.cfg.spec)
         fb = frames.encode_feedback(frames.Feedback(0.0, 0.0, 0))
         scratch = Receiver("warm-up", set(), log)
         scratch.receive(can.Message(arbitration_id=fb.arbitration_id, data=fb.data,
@@ -190,13 +213,9 @@ class ControllerNode:
                                self._next_alive("CTRL_STATUS"))
         self._send(frames.encode_status(status), "CTRL_STATUS")
 
-    def _due(self, name: str, tick: int) -> bool:
-        f = self.schedule[name]
-        return tick % f.period == f.phase
-
     def _send_periodic(self, tick: int) -> None:
         """Telemetry pages and CTRL_STATUS on their hil_schedule phases."""
-        if tick % 10 == 0:
+        if tick % schedule.TELEMETRY_PERIOD == 0:
             tele = {} if self.latched else self.law.controller.telemetry()
             v = {item: float(tele.get(key, 0.0)) for item, key in TELEMETRY_KEYS.items()}
             self.snapshot = frames.Telemetry(v[frames.TelemetryItem.B_HAT],
@@ -205,13 +224,13 @@ class ControllerNode:
                                              v[frames.TelemetryItem.F_HAT], tick)
         if self.snapshot is not None:
             for item in frames.TelemetryItem:
-                if self._due(f"CTRL_TELEMETRY[{item.name}]", tick):
+                if schedule.due(f"CTRL_TELEMETRY[{item.name}]", tick):
                     page = frames.telemetry_pages(self.snapshot, 0)[item.value]
                     page = frames.TelemetryPage(page.item, page.value, page.tick,
                                                 self._next_alive("CTRL_TELEMETRY"))
                     self._send(frames.encode_telemetry_page(page, saturate=True),
                                "CTRL_TELEMETRY")
-        if self._due("CTRL_STATUS", tick):
+        if schedule.due("CTRL_STATUS", tick):
             self._send_status(tick)
 
     # ---------------------------------------------------------------- faults
@@ -223,13 +242,12 @@ class ControllerNode:
         self.latched = flag
         self.mode = frames.Mode.FAULT
         tick = self.tick if self.tick is not None else -1
-        self.fault_events.append({"tick": tick, "fault": flag.name, "reason": reason,
-                                  "t_ns": now_ns()})
+        self.fault_events.append(FaultEvent(tick, flag.name or "", reason, now_ns()))
         log.error("controller: LATCHED FAULT %s at tick %d: %s; commanding zero force "
                   "until re-armed (SIGUSR1)", flag.name, tick, reason)
         if send:
             self._send_status(max(tick, 0))
-        self.next_heartbeat_ns = now_ns() + 10 * self.period_ns
+        self.next_heartbeat_ns = now_ns() + self.heartbeat_ns
 
     def rearm(self) -> None:
         self.rearm_requested = False
@@ -302,9 +320,9 @@ class ControllerNode:
         self._check_stale(t)
         if self.next_heartbeat_ns is not None and t >= self.next_heartbeat_ns:
             if self.latched and (self.last_valid_ns is None
-                                 or t - self.last_valid_ns > 10 * self.period_ns):
-                self._send_status(self.tick % 256 if self.tick is not None else 0)
-            self.next_heartbeat_ns = t + 10 * self.period_ns if self.latched else None
+                                 or t - self.last_valid_ns > self.heartbeat_ns):
+                self._send_status(self.tick % TICK_MODULUS if self.tick is not None else 0)
+            self.next_heartbeat_ns = t + self.heartbeat_ns if self.latched else None
 
     def on_message(self, msg: can.Message, rx_ns: int) -> None:
         got = self.rx.receive(msg)
@@ -325,7 +343,7 @@ class ControllerNode:
     def _on_feedback(self, fb: frames.Feedback, msg: can.Message, rx_ns: int) -> None:
         self.invalid_streak = 0
         self.last_valid_ns = rx_ns
-        tick = fb.tick if self.tick is None else self.tick + ((fb.tick - self.tick) % 256)
+        tick = fb.tick if self.tick is None else unwrap_tick(self.tick + TICK_MODULUS - 1, fb.tick)
         self.tick = tick
         kernel_ns = self.clock.to_mono_ns(msg.timestamp) if msg.timestamp else rx_ns
         if rx_ns - kernel_ns > self.period_ns:  # waited a period in the queue: behind
@@ -371,33 +389,21 @@ class ControllerNode:
 
     # ---------------------------------------------------------------- outputs
 
-    def summary(self) -> dict[str, object]:
+    def summary(self) -> ControllerSummary:
         idx = {name: i for i, name in enumerate(self.columns)}
         turn = [r[idx["turnaround_ns"]] for r in self.rows]
         comp = [r[idx["compute_ns"]] for r in self.rows]
         queue = [r[idx["rx_ns"]] - r[idx["kernel_rx_ns"]] for r in self.rows]
-        usage = resource.getrusage(resource.RUSAGE_SELF)
-        return {
-            "node": "controller",
-            "controller": self.cfg.scenario.controller,
-            "rate_hz": self.cfg.scenario.rate_hz,
-            "cycles": len(self.rows),
-            "last_tick": self.tick,
-            "stopped_early": self.stopped_early,
-            "final_mode": self.mode.name,
-            "latched": self.latched.name if self.latched else None,
-            "fault_events": self.fault_events,
-            "behind": self.behind,
-            "rx": self.rx.stats.as_dict(),
-            "tx": dict(self.tx),
-            "turnaround_us": latency_stats(turn).as_dict(),
-            "compute_us": latency_stats(comp).as_dict(),
-            "rx_queue_us": latency_stats(queue).as_dict(),
-            "cpu_user_s": usage.ru_utime,
-            "cpu_sys_s": usage.ru_stime,
-            "loop_s": self.loop_s,
-            "wall_s": time.monotonic() - self.t_start,
-        }
+        user, sys_ = cpu_times()
+        return ControllerSummary(
+            node="controller", rate_hz=self.cfg.spec.rate_hz, stopped_early=self.stopped_early,
+            final_mode=self.mode.name, rx=self.rx.stats, tx=dict(self.tx),
+            compute_us=latency_stats(comp), cpu_user_s=user, cpu_sys_s=sys_,
+            loop_s=self.loop_s, wall_s=time.monotonic() - self.t_start,
+            controller=self.cfg.spec.controller, cycles=len(self.rows), last_tick=self.tick,
+            latched=self.latched.name if self.latched else None,
+            fault_events=list(self.fault_events), behind=self.behind,
+            turnaround_us=latency_stats(turn), rx_queue_us=latency_stats(queue))
 
     def write(self, record: Path | None, summary: Path | None) -> None:
         write_outputs(record, self.columns, self.rows, summary, self.summary(), self.rx, log)

@@ -8,9 +8,7 @@
 int32_t fcx_sat_s32(int64_t x) { return fc_sat_s32(x); }
 int64_t fcx_rnd(int64_t x, int n) { return fc_rnd(x, n); }
 int64_t fcx_mul_q(int32_t a, int32_t b, int n) { return fc_mul_q(a, b, n); }
-int64_t fcx_asr(int64_t x, int n) { return fc_asr(x, n); }
 int64_t fcx_asl(int64_t x, int n) { return fc_asl(x, n); }
-int64_t fcx_div_trunc(int64_t a, int64_t b) { return fc_div_trunc(a, b); }
 int64_t fcx_clamp64(int64_t x, int64_t lo, int64_t hi) { return fc_clamp64(x, lo, hi); }
 size_t fcx_sizeof_params(void) { return sizeof(fc_params_t); }
 size_t fcx_sizeof_state(void) { return sizeof(fc_state_t); }

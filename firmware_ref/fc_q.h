@@ -1,10 +1,10 @@
 /* fc_q.h: fixed-point helpers of the compensator step (C99, stdint only, no UB).
  *
- * Mirrors controller/qformat.py name for name (fc_sat_s32 = sat_s32, fc_rnd =
- * rshift_round, fc_mul_q = mul_q, fc_asr = asr, fc_asl = asl, fc_div_trunc = div_trunc,
- * fc_clamp64 = clamp). Narrowing rounds half away from zero, like the wire quantiser.
- * Right shifts are only applied to non-negative or unsigned values, left shifts are
- * multiplications, so the results do not depend on implementation-defined behaviour.
+ * Mirrors controller/fixed/qformat.py name for name (fc_sat_s32 = sat_s32, fc_rnd =
+ * rshift_round, fc_mul_q = mul_q, fc_asl = asl, fc_clamp64 = clamp). Narrowing rounds half
+ * away from zero, like the wire quantiser. Right shifts are only applied to non-negative or
+ * unsigned values, left shifts are multiplications, and nothing divides, so the results do
+ * not depend on implementation-defined behaviour.
  */
 #ifndef FC_Q_H
 #define FC_Q_H
@@ -45,22 +45,10 @@ static inline int64_t fc_mul_q(int32_t a, int32_t b, int n)
     return fc_rnd((int64_t)a * (int64_t)b, n);
 }
 
-/* Arithmetic shift right = floor(x / 2^n), 0 <= n <= 63, without shifting a negative. */
-static inline int64_t fc_asr(int64_t x, int n)
-{
-    return x >= 0 ? x >> n : -1 - ((-1 - x) >> n);
-}
-
 /* x * 2^n (left shift of a negative value is undefined); caller keeps it in range. */
 static inline int64_t fc_asl(int64_t x, int n)
 {
     return x * ((int64_t)1 << n);
-}
-
-/* C99 division truncates toward zero; b != 0 and not INT64_MIN / -1. */
-static inline int64_t fc_div_trunc(int64_t a, int64_t b)
-{
-    return a / b;
 }
 
 #endif /* FC_Q_H */

@@ -22,9 +22,6 @@
 
 #include "fc.h"
 
-#define PARAM_WORDS (5 + 19 + 3 * FC_MAX_TONES + 2 * FC_MAX_TONES)
-#define STATE_WORDS (4 + FC_MAX_TONES)
-#define INPUT_WORDS 5
 #define MAX_WORDS 64
 #define LINE_MAX_LEN 4096
 
@@ -57,95 +54,97 @@ static int parse_words(char *text, long long *w, int max)
 static int fits_i32(long long v) { return v >= INT32_MIN && v <= INT32_MAX; }
 static int fits_u32(long long v) { return v >= 0 && v <= (long long)UINT32_MAX; }
 
-#define GET64(dst) ((dst) = (int64_t)w[k++])
-#define GET32(dst)                                                                        \
-    do {                                                                                  \
-        if (!fits_i32(w[k])) return -1;                                                   \
-        (dst) = (int32_t)w[k++];                                                          \
-    } while (0)
-#define GETU32(dst)                                                                       \
-    do {                                                                                  \
-        if (!fits_u32(w[k])) return -1;                                                   \
-        (dst) = (uint32_t)w[k++];                                                         \
-    } while (0)
-
-static int set_params(fc_params_t *p, const long long *w, int n)
-{
-    int k = 0, i;
-    if (n != PARAM_WORDS) return -1;
-    for (i = 0; i < 3; i++) GET64(p->theta0[i]);
-    GET64(p->theta_lo);
-    GET64(p->theta_hi);
-    GET32(p->kp);
-    GET32(p->kd);
-    GET32(p->ki);
-    for (i = 0; i < 3; i++) GET32(p->pb[i]);
-    GET32(p->dt);
-    for (i = 0; i < 3; i++) GET32(p->dtg[i]);
-    for (i = 0; i < 3; i++) GET32(p->dtgs[i]);
-    GET32(p->dead_zone);
-    GET32(p->inv_v0);
-    GET32(p->inv_vc);
-    GET32(p->force_limit);
-    GET32(p->projection);
-    GET32(p->n_tones);
-    for (i = 0; i < FC_MAX_TONES; i++) GET32(p->pe_amp_x[i]);
-    for (i = 0; i < FC_MAX_TONES; i++) GET32(p->pe_amp_v[i]);
-    for (i = 0; i < FC_MAX_TONES; i++) GET32(p->pe_amp_a[i]);
-    for (i = 0; i < FC_MAX_TONES; i++) GETU32(p->pe_inc[i]);
-    for (i = 0; i < FC_MAX_TONES; i++) GETU32(p->pe_phase0[i]);
-    return 0;
-}
-
-static int set_state(fc_state_t *s, const long long *w, int n)
-{
-    int k = 0, i;
-    if (n != STATE_WORDS) return -1;
-    GET64(s->integ);
-    for (i = 0; i < 3; i++) GET64(s->theta[i]);
-    for (i = 0; i < FC_MAX_TONES; i++) GETU32(s->phase[i]);
-    return 0;
-}
-
-static int set_input(fc_input_t *in, const long long *w, int n)
-{
-    int k = 0;
-    if (n < INPUT_WORDS) return -1;
-    GET32(in->x);
-    GET32(in->v);
-    GET32(in->xd);
-    GET32(in->vd);
-    GET32(in->ad);
-    return 0;
-}
-
-static void print_params(FILE *f, const fc_params_t *p)
+/* Words <-> struct members, by the member lists of the generated fc_formats.h
+ * (FC_<STRUCT>_MEMBERS(X): X(name, count, kind)), so this file knows no layout. */
+static int get_I64(int64_t *dst, int count, const long long *w, int *k)
 {
     int i;
+    for (i = 0; i < count; i++) dst[i] = (int64_t)w[(*k)++];
+    return 0;
+}
+
+static int get_I32(int32_t *dst, int count, const long long *w, int *k)
+{
+    int i;
+    for (i = 0; i < count; i++) {
+        if (!fits_i32(w[*k])) return -1;
+        dst[i] = (int32_t)w[(*k)++];
+    }
+    return 0;
+}
+
+static int get_U32(uint32_t *dst, int count, const long long *w, int *k)
+{
+    int i;
+    for (i = 0; i < count; i++) {
+        if (!fits_u32(w[*k])) return -1;
+        dst[i] = (uint32_t)w[(*k)++];
+    }
+    return 0;
+}
+
+static void put_I64(FILE *f, const int64_t *src, int count)
+{
+    int i;
+    for (i = 0; i < count; i++) fprintf(f, ",%lld", (long long)src[i]);
+}
+
+static void put_I32(FILE *f, const int32_t *src, int count)
+{
+    int i;
+    for (i = 0; i < count; i++) fprintf(f, ",%ld", (long)src[i]);
+}
+
+static void put_U32(FILE *f, const uint32_t *src, int count)
+{
+    int i;
+    for (i = 0; i < count; i++) fprintf(f, ",%lu", (unsigned long)src[i]);
+}
+
+#define KIND_I64 int64_t
+#define KIND_I32 int32_t
+#define KIND_U32 uint32_t
+#define GET_MEMBER(name, count, kind)                                                       \
+    if (get_##kind((KIND_##kind *)(void *)&obj->name, count, w, &k) != 0) return -1;
+#define PUT_MEMBER(name, count, kind)                                                       \
+    put_##kind(f, (const KIND_##kind *)(const void *)&obj->name, count);
+
+static int set_params(fc_params_t *obj, const long long *w, int n)
+{
+    int k = 0;
+    if (n != FC_PARAMS_WORDS) return -1;
+    FC_PARAMS_MEMBERS(GET_MEMBER)
+    return 0;
+}
+
+static int set_state(fc_state_t *obj, const long long *w, int n)
+{
+    int k = 0;
+    if (n != FC_STATE_WORDS) return -1;
+    FC_STATE_MEMBERS(GET_MEMBER)
+    return 0;
+}
+
+static int set_input(fc_input_t *obj, const long long *w, int n)
+{
+    int k = 0;
+    if (n < FC_INPUT_WORDS) return -1;
+    FC_INPUT_MEMBERS(GET_MEMBER)
+    return 0;
+}
+
+static void print_params(FILE *f, const fc_params_t *obj)
+{
     fprintf(f, "params");
-    for (i = 0; i < 3; i++) fprintf(f, ",%lld", (long long)p->theta0[i]);
-    fprintf(f, ",%lld,%lld", (long long)p->theta_lo, (long long)p->theta_hi);
-    fprintf(f, ",%ld,%ld,%ld", (long)p->kp, (long)p->kd, (long)p->ki);
-    for (i = 0; i < 3; i++) fprintf(f, ",%ld", (long)p->pb[i]);
-    fprintf(f, ",%ld", (long)p->dt);
-    for (i = 0; i < 3; i++) fprintf(f, ",%ld", (long)p->dtg[i]);
-    for (i = 0; i < 3; i++) fprintf(f, ",%ld", (long)p->dtgs[i]);
-    fprintf(f, ",%ld,%ld,%ld,%ld,%ld,%ld", (long)p->dead_zone, (long)p->inv_v0,
-            (long)p->inv_vc, (long)p->force_limit, (long)p->projection, (long)p->n_tones);
-    for (i = 0; i < FC_MAX_TONES; i++) fprintf(f, ",%ld", (long)p->pe_amp_x[i]);
-    for (i = 0; i < FC_MAX_TONES; i++) fprintf(f, ",%ld", (long)p->pe_amp_v[i]);
-    for (i = 0; i < FC_MAX_TONES; i++) fprintf(f, ",%ld", (long)p->pe_amp_a[i]);
-    for (i = 0; i < FC_MAX_TONES; i++) fprintf(f, ",%lu", (unsigned long)p->pe_inc[i]);
-    for (i = 0; i < FC_MAX_TONES; i++) fprintf(f, ",%lu", (unsigned long)p->pe_phase0[i]);
+    FC_PARAMS_MEMBERS(PUT_MEMBER)
     fprintf(f, "\n");
 }
 
-static void print_state_words(FILE *f, const fc_state_t *s)
+static void print_state_words(FILE *f, const fc_state_t *obj) { FC_STATE_MEMBERS(PUT_MEMBER) }
+static void print_input_words(FILE *f, const fc_input_t *obj) { FC_INPUT_MEMBERS(PUT_MEMBER) }
+static void print_output_words(FILE *f, const fc_output_t *obj)
 {
-    int i;
-    fprintf(f, ",%lld", (long long)s->integ);
-    for (i = 0; i < 3; i++) fprintf(f, ",%lld", (long long)s->theta[i]);
-    for (i = 0; i < FC_MAX_TONES; i++) fprintf(f, ",%lu", (unsigned long)s->phase[i]);
+    FC_OUTPUT_MEMBERS(PUT_MEMBER)
 }
 
 static int fail(const char *what, long line)
@@ -201,9 +200,9 @@ static int read_vectors(FILE *in, vectors_t *v, FILE *echo)
             if (echo != NULL) {
                 fc_output_t out;
                 fc_step(&v->params, &v->state, &inp, &out);
-                fprintf(echo, "step,%ld,%ld,%ld,%ld,%ld,%ld,%ld,%ld", (long)inp.x,
-                        (long)inp.v, (long)inp.xd, (long)inp.vd, (long)inp.ad,
-                        (long)out.force, (long)out.f_hat, (long)out.s);
+                fprintf(echo, "step");
+                print_input_words(echo, &inp);
+                print_output_words(echo, &out);
                 print_state_words(echo, &v->state);
                 fprintf(echo, "\n");
             } else {

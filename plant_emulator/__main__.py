@@ -16,9 +16,10 @@ import logging
 import sys
 from pathlib import Path
 
-from controller.node_runtime import run_node
-from controller.overrides import OverrideError, apply_overrides
-from controller.transport import TransportError, add_bus_arguments, bus_from_args
+from controller.bus.options import add_bus_arguments, bus_from_args
+from controller.bus.transport import TransportError
+from controller.runtime.overrides import OverrideError, apply_overrides
+from controller.runtime.process import run_node
 from plant_emulator.node import DriveConfig, DriveNode
 from plant_emulator.params import VARIANTS, variant
 

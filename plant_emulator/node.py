@@ -12,10 +12,10 @@ Per tick k (period dt, absolute schedule t_k = t_0 + k dt):
 - `cmd_timeout_cycles` consecutive intervals without a new valid command: safe torque
   off (force 0), DRIVE_STATUS mode SAFE_STOP with Flt_CmdTimeout, latched until re-armed
   with SIGUSR1 (a drive's reset input).
-- Every received frame is validated (`controller.receiver.Receiver`); rejected frames
+- Every received frame is validated (`controller.bus.receiver.Receiver`); rejected frames
   are counted and logged and never applied. Commands answering an older tick than the
   one already applied are rejected as stale (Flt_CmdStale).
-- DRIVE_STATUS every 10 ticks (phase 0 of `controller.busload.hil_schedule`).
+- DRIVE_STATUS on its phase of the DBC's schedule (`controller.bus.schedule`).
 
 The per-tick record (`RECORD_COLUMNS`) and a JSON summary are written at exit.
 """
@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import logging
 import math
-import resource
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,12 +31,14 @@ from typing import Literal
 
 import can
 
-from controller import frames
-from controller.busload import hil_schedule
-from controller.node_runtime import Stop, write_outputs
-from controller.receiver import Receiver
-from controller.timing import (
+from controller.bus import frames, schedule
+from controller.bus.counters import unwrap_tick
+from controller.bus.receiver import Receiver
+from controller.bus.report import NodeSummary, cpu_times
+from controller.runtime.process import Stop, write_outputs
+from controller.runtime.timing import (
     ClockMap,
+    LatencyStats,
     Schedule,
     gc_paused,
     latency_stats,
@@ -96,9 +97,28 @@ class Command:
     arrival_ns: int
 
 
-def unwrap_tick(current: int, wrapped: int, modulus: int = 256) -> int:
-    """The most recent full tick <= `current` whose residue is `wrapped`."""
-    return current - ((current - wrapped) % modulus)
+@dataclass(frozen=True)
+class StoEvent:
+    """The drive's safe torque off: tick, reason, tick of the last command applied."""
+
+    tick: int
+    reason: str
+    last_cmd_tick: int | None
+
+
+@dataclass(frozen=True)
+class DriveSummary(NodeSummary):
+    """drive.json: the drive's counts, deadline misses, latencies and safe stop."""
+
+    mode: str = "realtime"
+    ticks: int = 0
+    ticks_planned: int = 0
+    deadline_misses: int = 0
+    late_ticks: list[int] = field(default_factory=list)
+    sto: StoEvent | None = None
+    wakeup_lateness_us: LatencyStats | None = None
+    rtt_us: LatencyStats | None = None
+    commands_in_time: int = 0
 
 
 class Drive:
@@ -114,7 +134,7 @@ class Drive:
         self.newest_tick = -1  # newest command tick accepted (for the stale check)
         self.streak = 0  # consecutive intervals without a new command
         self.sto = False
-        self.sto_event: dict[str, object] | None = None
+        self.sto_event: StoEvent | None = None
         self.mode = frames.Mode.INIT
         self.flags = frames.Fault(0)  # raised since the last DRIVE_STATUS
         self.ctrl_mode: frames.Mode | None = None
@@ -173,7 +193,7 @@ class Drive:
             self.sto = True
             self.mode = frames.Mode.SAFE_STOP
             last = self.applied.tick if self.applied else None
-            self.sto_event = {"tick": k, "reason": "cmd_timeout", "last_cmd_tick": last}
+            self.sto_event = StoEvent(k, "cmd_timeout", last)
             log.error("drive: SAFE TORQUE OFF at tick %d: no valid FORCE_CMD for %d cycles "
                       "(last applied command answered tick %s); force 0, latched until "
                       "re-armed (SIGUSR1)", k, self.streak, last)
@@ -200,11 +220,6 @@ class Drive:
 # ------------------------------------------------------------------------ the loop
 
 
-def _phase(name: str) -> tuple[int, int]:
-    f = next(f for f in hil_schedule() if f.name == name)
-    return f.period, f.phase
-
-
 class DriveNode:
     """The drive emulator on a bus: real-time or lockstep loop, record, summary."""
 
@@ -215,7 +230,6 @@ class DriveNode:
         self.rows: list[tuple[object, ...]] = []
         self.tx_counts = {"FEEDBACK": 0, "DRIVE_STATUS": 0}
         self.status_alive = 0
-        self.status_period, self.status_phase = _phase("DRIVE_STATUS")
         self.misses = 0
         self.late_ticks: list[int] = []
         self.t_start = time.monotonic()
@@ -251,7 +265,7 @@ class DriveNode:
         fb = frames.Feedback(s.x, s.v, k)
         self._send(frames.encode_feedback(fb, saturate=True), "FEEDBACK")
         sent = now_ns()
-        if k % self.status_period == self.status_phase:
+        if schedule.due("DRIVE_STATUS", k):
             self._send(frames.encode_status(self.drive.status(k, self.status_alive)),
                        "DRIVE_STATUS")
             self.status_alive += 1
@@ -319,34 +333,21 @@ class DriveNode:
 
     # ---------------------------------------------------------------- outputs
 
-    def summary(self) -> dict[str, object]:
+    def summary(self) -> DriveSummary:
         cols = list(zip(*self.rows, strict=True)) if self.rows else [[]] * len(RECORD_COLUMNS)
         col = dict(zip(RECORD_COLUMNS, cols, strict=True))
         rx_ns = [r for r in col["cmd_rx_ns"] if r >= 0]
         rtt = [r - f for r, f in zip(col["cmd_rx_ns"], col["fb_tx_ns"], strict=True) if r >= 0]
-        usage = resource.getrusage(resource.RUSAGE_SELF)
-        return {
-            "node": "drive",
-            "mode": self.cfg.mode,
-            "rate_hz": self.cfg.rate_hz,
-            "ticks": len(self.rows),
-            "ticks_planned": self.cfg.n_ticks,
-            "stopped_early": self.stopped_early,
-            "deadline_misses": self.misses,
-            "late_ticks": self.late_ticks,
-            "sto": self.drive.sto_event,
-            "final_mode": self.drive.mode.name,
-            "rx": self.drive.rx.stats.as_dict(),
-            "tx": dict(self.tx_counts),
-            "wakeup_lateness_us": latency_stats(col["lateness_ns"]).as_dict(),
-            "compute_us": latency_stats(col["compute_ns"]).as_dict(),
-            "rtt_us": latency_stats(rtt).as_dict(),
-            "commands_in_time": len(rx_ns),
-            "cpu_user_s": usage.ru_utime,
-            "cpu_sys_s": usage.ru_stime,
-            "loop_s": self.loop_s,
-            "wall_s": time.monotonic() - self.t_start,
-        }
+        user, sys_ = cpu_times()
+        return DriveSummary(
+            node="drive", rate_hz=self.cfg.rate_hz, stopped_early=self.stopped_early,
+            final_mode=self.drive.mode.name, rx=self.drive.rx.stats, tx=dict(self.tx_counts),
+            compute_us=latency_stats(col["compute_ns"]), cpu_user_s=user, cpu_sys_s=sys_,
+            loop_s=self.loop_s, wall_s=time.monotonic() - self.t_start,
+            mode=self.cfg.mode, ticks=len(self.rows), ticks_planned=self.cfg.n_ticks,
+            deadline_misses=self.misses, late_ticks=list(self.late_ticks),
+            sto=self.drive.sto_event, wakeup_lateness_us=latency_stats(col["lateness_ns"]),
+            rtt_us=latency_stats(rtt), commands_in_time=len(rx_ns))
 
     def write(self, record: Path | None, summary: Path | None) -> None:
         write_outputs(record, RECORD_COLUMNS, self.rows, summary, self.summary(),

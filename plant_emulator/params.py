@@ -1,13 +1,13 @@
 """Plant parameters: unit mass with the thesis' LuGre-type friction (thesis eq. 2.4, table p. 35).
 
 One dataclass holds every number of the plant, including the robustness variants of
-thesis chapter 5.3 (SPEC section 1), so a scenario is fully described by one value.
+thesis chapter 5.3, so a scenario is fully described by one value.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from typing import Literal
 
 HKind = Literal["thesis", "lugre"]
@@ -66,9 +66,7 @@ class PlantParams:
         return replace(self, **changes)  # type: ignore[arg-type]
 
 
-PLANT_FIELDS = tuple(f.name for f in fields(PlantParams))
-
-#: The thesis' robustness variants (chapter 5.3, SPEC section 1), by name.
+#: The thesis' robustness variants (chapter 5.3), by name.
 VARIANTS: dict[str, dict[str, object]] = {
     "nominal": {},
     "lugre_h": {"h_kind": "lugre"},

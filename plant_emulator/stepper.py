@@ -75,9 +75,3 @@ class Plant:
         if self.params.actuator_hz == 0.0:
             ua = force
         return PlantState(x, v, z, ua, t, h)
-
-
-def advance(state: PlantState, force: float, dt: float,
-            params: PlantParams | None = None) -> PlantState:
-    """One ZOH step of the plant with `params` (default: the thesis' nominal plant)."""
-    return Plant(params).advance(state, force, dt)

@@ -4,6 +4,7 @@ extreme inputs, and a closed loop with the C step giving the identical trace."""
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import re
 import shutil
@@ -15,34 +16,27 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from controller import qformat as q
-from controller.closed_loop import run_closed_loop
-from controller.firmware import (
-    FIRMWARE_DIR,
-    CFixedCompensator,
-    CStep,
-    Vectors,
-    build,
-    format_vectors,
-    parse_vectors,
-    replay_python,
-)
-from controller.fixed_adaptive import (
+from controller.bench.closed_loop import run_closed_loop
+from controller.fixed import qformat as q
+from controller.fixed.c_step import FIRMWARE_DIR, CFixedCompensator, CStep, build
+from controller.fixed.compensator import FixedAdaptiveCompensator, fixed_params
+from controller.fixed.step import (
     FcInput,
     FcParams,
     FcState,
-    FixedAdaptiveCompensator,
-    exp_q30,
+    fc_exp_q30,
+    fc_pe_reference,
+    fc_sin_q30,
     fc_step,
-    fixed_params,
-    sin_q30,
     unflatten,
 )
-from controller.params import ControllerParams
-from controller.trajectory import Reference, Tone, task
+from controller.fixed.vectors import Vectors, format_vectors, parse_vectors, replay_python
+from controller.law.params import ControllerParams
+from controller.law.reference import Reference, Tone, task
 from plant_emulator.stepper import Plant
 
 VECTORS = sorted((FIRMWARE_DIR / "vectors").glob("*.csv"))
+GOLDEN_PARAMS = parse_vectors(VECTORS[0].read_text()).params
 COMPILERS = [cc for cc in ("gcc", "clang") if shutil.which(cc)]
 SETTINGS = settings(max_examples=250, deadline=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -88,7 +82,7 @@ def _replay(binary: Path, path: Path | str, *args: str) -> subprocess.CompletedP
 
 
 def test_step_source_has_no_floating_point() -> None:
-    for name in ("fc.c", "fc.h", "fc_q.h", "fc_tables.h"):
+    for name in ("fc.c", "fc.h", "fc_q.h", "fc_formats.h", "fc_tables.h"):
         text = (FIRMWARE_DIR / name).read_text()
         code = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
         assert not re.search(r"\b(float|double|long double)\b|\d\.\d|<math\.h>", code), name
@@ -138,7 +132,7 @@ def test_build_helper_and_struct_layout(tmp_path: Path) -> None:
     out = build(tmp_path / "b", targets=("so", "lib", "replay"))
     assert {p.name for p in out.iterdir()} >= {"libfc.so", "libfc.a", "replay"}
     c = CStep(out / "libfc.so")  # checks sizeof of all four structs and FC_MAX_TONES
-    text = (FIRMWARE_DIR / "fc.h").read_text()
+    text = (FIRMWARE_DIR / "fc_formats.h").read_text()
     assert re.search(rf"#define FC_MAX_TONES {q.FC_MAX_TONES}\b", text)
     assert c.lib.fcx_max_tones() == q.FC_MAX_TONES
 
@@ -253,7 +247,7 @@ def test_ctypes_step_equals_python_on_realistic_runs(
     py = FixedAdaptiveCompensator(params, 1e-3, pe)
     c = CFixedCompensator(params, 1e-3, pe, step=cstep)
     for x, v, xd, vd, ad in steps:
-        from controller.base import RefSample
+        from controller.law.base import RefSample
 
         ref = RefSample(xd, vd, ad)
         assert c.step(x, v, ref) == py.step(x, v, ref)
@@ -269,16 +263,13 @@ def test_ctypes_helpers_equal_python(cstep: CStep, x: int, n: int, a: int, b: in
                                      y: int, z: int) -> None:
     lib = cstep.lib
     assert lib.fcx_rnd(x, n) == q.rshift_round(x, n)
-    assert lib.fcx_asr(x, n) == q.asr(x, n)
     assert lib.fcx_sat_s32(x) == q.sat_s32(x)
     assert lib.fcx_mul_q(a, b, m) == q.mul_q(a, b, m)
     assert lib.fcx_asl(a, 31) == q.asl(a, 31)
     lo, hi = min(y, z), max(y, z)
     assert lib.fcx_clamp64(x, lo, hi) == q.clamp(x, lo, hi)
-    if y != 0 and not (x == q.INT64_MIN and y == -1):
-        assert lib.fcx_div_trunc(x, y) == q.div_trunc(x, y)
-    assert lib.fc_sin_q30(x & q.UINT32_MASK) == sin_q30(x & q.UINT32_MASK)
-    assert lib.fc_exp_q30(a, b) == exp_q30(a, b)
+    assert lib.fc_sin_q30(x & q.UINT32_MASK) == fc_sin_q30(x & q.UINT32_MASK)
+    assert lib.fc_exp_q30(a, b) == fc_exp_q30(a, b)
 
 
 # --------------------------------------------------------------------------- closed loop
@@ -303,6 +294,33 @@ def test_bench_mode_meets_the_target(build_dir: Path) -> None:
     fields = dict(kv.split("=") for kv in res.stdout.split())
     assert int(fields["steps"]) == 300000
     assert int(fields["ps_per_step"]) < 1_000_000
+
+
+@SETTINGS
+@given(st.lists(st.tuples(st.integers(q.INT32_MIN, q.INT32_MAX),
+                          st.integers(q.INT32_MIN, q.INT32_MAX),
+                          st.integers(q.INT32_MIN, q.INT32_MAX),
+                          st.integers(0, q.UINT32_MASK), st.integers(0, q.UINT32_MASK)),
+                min_size=0, max_size=q.FC_MAX_TONES),
+       st.integers(-2, q.FC_MAX_TONES + 2), st.integers(q.INT32_MIN, q.INT32_MAX),
+       st.integers(q.INT32_MIN, q.INT32_MAX), st.integers(q.INT32_MIN, q.INT32_MAX))
+def test_ctypes_pe_reference_equals_python(cstep: CStep,
+                                           tones: list[tuple[int, int, int, int, int]],
+                                           n_tones: int, xd: int, vd: int, ad: int) -> None:
+    """fc_pe_reference at any words (n_tones out of range is clamped, sums saturate)."""
+    pad = [*tones, *([(0, 0, 0, 0, 0)] * (q.FC_MAX_TONES - len(tones)))]
+    p = dataclasses.replace(GOLDEN_PARAMS, n_tones=n_tones,
+                            pe_amp_x=tuple(w[0] for w in pad), pe_amp_v=tuple(w[1] for w in pad),
+                            pe_amp_a=tuple(w[2] for w in pad), pe_inc=tuple(w[3] for w in pad),
+                            pe_phase0=tuple(w[4] for w in pad))
+    phase_py = list(p.pe_phase0)
+    got_py = fc_pe_reference(p, phase_py, xd, vd, ad)
+    phase_c = (ctypes.c_uint32 * q.FC_MAX_TONES)(*p.pe_phase0)
+    words = [ctypes.c_int32(xd), ctypes.c_int32(vd), ctypes.c_int32(ad)]
+    cstep.lib.fc_pe_reference(ctypes.byref(cstep.params(p)), phase_c,
+                              *(ctypes.byref(w) for w in words))
+    assert tuple(w.value for w in words) == got_py
+    assert list(phase_c) == phase_py
 
 
 def test_fixed_params_roundtrip_through_the_c_struct(cstep: CStep) -> None:

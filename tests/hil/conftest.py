@@ -7,7 +7,7 @@ confined to lo in a private network namespace (this pytest process moves into it
 Without a usable bus every test errors (it never skips). As root the nodes run with
 SCHED_FIFO priority 10 (``FRICTION_HIL_RT_PRIORITY``; 0 = normal scheduling), so other
 load on the machine does not eat their deadlines, and real-time runs start stall
-sentinels at SCHED_FIFO 99 (`controller.stall_sentinel`) that tell the loop's misses from
+sentinels at SCHED_FIFO 99 (`controller.bench.stall_sentinel`) that tell the loop's misses from
 those during platform stalls.
 
 Rates: ``FRICTION_HIL_RATE`` [Hz]; default 250 natively and 25 in the guest, where
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from controller.transport import BusSetup, TransportError, select_transport
+from controller.bus.transport import BusSetup, TransportError, select_transport
 
 IN_GUEST = Path("/run/vcan-vm").is_dir()
 

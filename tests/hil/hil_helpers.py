@@ -9,7 +9,7 @@ from pathlib import Path
 import can
 import numpy as np
 
-from controller.closed_loop import Trace
+from controller.bench.closed_loop import Trace
 
 
 def read_log(path: Path) -> list[can.Message]:
@@ -66,7 +66,7 @@ def scenario(*argv: str):  # -> Scenario
     """A Scenario from `friction-hil simulate`-style options (overrides recorded)."""
     import argparse
 
-    from controller.cli import add_scenario_arguments, scenario_from_args
+    from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
 
     p = argparse.ArgumentParser()
     add_scenario_arguments(p)

@@ -1,7 +1,7 @@
 """Fault classes against each node, injected from this process on the same bus.
 
 The node under test runs as its own process; the test impersonates the other node
-(`FakeDrive` / `FakeController` from controller.fault_injector) and the harness' logger
+(`FakeDrive` / `FakeController` of tests/hil/fakes.py) and the harness' logger
 records the bus. Each class must give its specified reaction (rejected and counted,
 latched fault with zero force, safe torque off on command timeout), a clear log line,
 and the frame log must hold every frame the injector sent.
@@ -18,12 +18,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from fakes import FakeController, FakeDrive
 from hil_helpers import missing_from_log, read_log
 
-from controller import frames
-from controller.fault_injector import (
-    FakeController,
-    FakeDrive,
+from controller.bench.fault_injector import (
     Injector,
     corrupt_crc,
     feedback,
@@ -34,11 +32,11 @@ from controller.fault_injector import (
     truncate,
     unknown_id_frame,
 )
-from controller.hil import Session
-from controller.timing import read_table
+from controller.bench.hil import Session, read_record
+from controller.bus import dbc, frames
 
-WIRE_025 = frames.from_raw(frames.signal_format("FORCE_CMD", "Force"),
-                           frames.quantize(frames.signal_format("FORCE_CMD", "Force"), 0.25).raw)
+WIRE_025 = frames.from_raw(dbc.signal_format("FORCE_CMD", "Force"),
+                           frames.quantize(dbc.signal_format("FORCE_CMD", "Force"), 0.25).raw)
 
 
 @contextlib.contextmanager
@@ -84,7 +82,7 @@ def run_node(env, out: Path, node: str, args: list[str], drive_fn) -> Outcome:
         child.stop(grace=30.0)
     return Outcome(json.loads((out / f"{node}.json").read_text()),
                    (out / f"{node}.log").read_text(), inj.sent, read_log(out / "frames.blf"),
-                   read_table(out / f"{node}.csv"), fake)
+                   read_record(out / f"{node}.csv"), fake)
 
 
 def drive_with_rearm(script: list[list], rate: float):

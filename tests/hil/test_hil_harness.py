@@ -13,11 +13,12 @@ import numpy as np
 import pytest
 from hil_helpers import alive_pids_mentioning, bitwise_equal, scenario
 
-from controller import frames
-from controller.closed_loop import TRACE_COLUMNS, WIRE_COLUMNS, WireModel, run_closed_loop
-from controller.hil import HilConfig, HilError, Session, main_hil, run_hil
-from controller.pid import PID
-from controller.trajectory import Reference, task
+from controller.bench.closed_loop import TRACE_COLUMNS, WIRE_COLUMNS, WireModel, run_closed_loop
+from controller.bench.hil import HilConfig, HilError, Session, run_hil
+from controller.bus import frames
+from controller.cli.hil import main_hil
+from controller.law.pid import PID
+from controller.law.reference import Reference, task
 from plant_emulator.stepper import Plant
 
 

@@ -9,10 +9,10 @@ from __future__ import annotations
 import pytest
 from hil_helpers import REPORT, differing_columns, missing_from_log, read_log, scenario
 
-from controller.fault_injector import LIVE_FAULTS, read_sent
-from controller.hil import HilConfig, offline_replay, run_hil
+from controller.bench.fault_injector import LIVE_FAULTS, read_sent
+from controller.bench.hil import HilConfig, offline_replay, run_hil
+from controller.law.registry import CONTROLLERS
 from controller.node import Limits
-from controller.scenario import CONTROLLERS
 
 #: The float reference controller (the adaptive compensator; static until it is registered).
 FLOAT = "adaptive" if "adaptive" in CONTROLLERS else "static"
@@ -33,12 +33,12 @@ def run(hil_env, tmp_path_factory) -> dict:
 def test_lockstep_trace_equals_offline_wire_bench_bit_for_bit(run) -> None:
     res, s = run["res"], run["scenario"]
     offline = offline_replay(s)
-    assert res.summary["n_steps"] == s.n_steps == len(offline["t"])
-    assert res.summary["deadline_misses"] == 0, res.summary["late_ticks"]
+    assert res.summary.n_steps == s.n_steps == len(offline["t"])
+    assert res.summary.deadline_misses == 0, res.summary.late_ticks
     assert set(offline.names) <= set(res.trace.names)
     assert differing_columns(res.trace, offline) == {}
     REPORT.append(f"lockstep {FLOAT}: {s.n_steps} ticks bit-exact with invalid frames "
-                  f"injected, 0 misses, wall {res.summary['wall_time_s']:.1f} s")
+                  f"injected, 0 misses, wall {res.summary.run.wall_time_s:.1f} s")
 
 
 def test_injected_invalid_frames_are_rejected_counted_and_logged(run) -> None:
@@ -46,13 +46,14 @@ def test_injected_invalid_frames_are_rejected_counted_and_logged(run) -> None:
     sent = read_sent(out / "injected.csv")
     assert len(sent) == COUNT * (len(LIVE_FAULTS) - 1 + 8)
     foreign = COUNT + 8 * COUNT  # "unknown" + "flood" reach both nodes
-    drive = res.summary["frames"]["drive"]
-    ctrl = res.summary["frames"]["controller"]
-    assert drive["rejected"] == {"BadCrc": COUNT, "WrongDlc": COUNT, "OutOfRange": COUNT,
+    drive = res.summary.frames.drive
+    ctrl = res.summary.frames.controller
+    assert drive is not None and ctrl is not None
+    assert drive.rejected == {"BadCrc": COUNT, "WrongDlc": COUNT, "OutOfRange": COUNT,
                                  "ReservedBits": COUNT, "UnknownId": foreign}
-    assert ctrl["rejected"] == {"BadCrc": COUNT, "WrongDlc": COUNT, "OutOfRange": COUNT,
+    assert ctrl.rejected == {"BadCrc": COUNT, "WrongDlc": COUNT, "OutOfRange": COUNT,
                                 "UnknownId": foreign}
-    assert drive["lost"] == ctrl["lost"] == 0
+    assert drive.lost == ctrl.lost == 0
     assert 77.0 not in set(res.drive["u_applied"])  # the bogus force never applied
     drive_log = (out / "drive.log").read_text()
     ctrl_log = (out / "controller.log").read_text()
@@ -65,9 +66,9 @@ def test_injected_invalid_frames_are_rejected_counted_and_logged(run) -> None:
 def test_frame_log_holds_every_frame_sent(run) -> None:
     res, out = run["res"], run["out"]
     logged = read_log(out / "frames.blf")
-    tx = {**res.summary["frames"]["drive_tx"], **res.summary["frames"]["controller_tx"]}
+    tx = {**res.summary.frames.drive_tx, **res.summary.frames.controller_tx}
     sent = read_sent(out / "injected.csv")
-    assert len(logged) == sum(tx.values()) + len(sent) == res.summary["frames"]["logged"]
+    assert len(logged) == sum(tx.values()) + len(sent) == res.summary.frames.logged
     assert not missing_from_log(sent, logged)
 
 
@@ -79,6 +80,6 @@ def test_lockstep_fixed_point_controller_is_bit_identical(hil_env, tmp_path) -> 
     res = run_hil(HilConfig(s, "lockstep", hil_env.transport, limits=WIDE, plot=False),
                   tmp_path)
     offline = offline_replay(s)
-    assert res.summary["deadline_misses"] == 0
+    assert res.summary.deadline_misses == 0
     assert differing_columns(res.trace, offline) == {}
     REPORT.append(f"lockstep adaptive fixed-point: {s.n_steps} ticks bit-exact")

@@ -5,7 +5,7 @@ One run: ramp task, static compensator, 1000 cycles at the suite's rate (25 Hz i
 guest, 250 Hz natively; FRICTION_HIL_RATE).
 
 Deadline budget. The drive counts every late tick. Stall sentinels (SCHED_FIFO 99, one
-per CPU, `controller.stall_sentinel`) split them: a tick whose window was at least half
+per CPU, `controller.bench.stall_sentinel`) split them: a tick whose window was at least half
 stalled on every CPU at once (the guest's vCPU not running, a host preemption) is a
 platform miss, reported but outside the loop's budget; every other late tick counts
 against the loop's budget of 0.1 %. A negative control proves the split blames the
@@ -31,6 +31,7 @@ the error, depend discontinuously on the force), hence the sliding task.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -41,12 +42,12 @@ import pytest
 from hil_helpers import REPORT, differing_columns, read_log, scenario
 from scipy import signal
 
-from controller.closed_loop import Trace, WireModel
-from controller.frames import signal_format
-from controller.hil import main_hil, offline_replay
-from controller.metrics import second_half, summarize
-from controller.params import ControllerParams
-from controller.timing import read_table
+from controller.bench.closed_loop import Trace, WireModel
+from controller.bench.hil import offline_replay, read_record
+from controller.bench.metrics import second_half, summarize
+from controller.bus.dbc import signal_format
+from controller.cli.hil import main_hil
+from controller.law.params import ControllerParams
 
 CYCLES = 1000
 MISS_BUDGET = 0.001  # at most 0.1 % of the cycles late by the loop's fault
@@ -68,7 +69,7 @@ def run(hil_env, tmp_path_factory) -> dict:
     s = scenario("--task", "ramp", "--controller", "static", "--duration", repr(duration),
                  "--rate", repr(hil_env.rate_hz))
     return {"out": out, "summary": summary, "scenario": s,
-            "drive": read_table(out / "drive.csv"), "trace": read_table(out / "trace.csv"),
+            "drive": read_record(out / "drive.csv"), "trace": read_record(out / "trace.csv"),
             "env": hil_env}
 
 
@@ -78,7 +79,7 @@ def test_cli_writes_frame_log_timing_trace_and_summary(run) -> None:
     logged = read_log(out / "frames.blf")
     tx = {**summary["frames"]["drive_tx"], **summary["frames"]["controller_tx"]}
     assert len(logged) == sum(tx.values()) == summary["frames"]["logged"]
-    timing = read_table(out / "timing.csv")
+    timing = read_record(out / "timing.csv")
     assert len(timing["tick"]) == CYCLES
     for key in ("max_abs_error_m", "rms_error_m", "stick_fraction", "max_abs_force_n",
                 "deadline_misses", "turnaround_us", "compute_us", "wakeup_lateness_us",
@@ -130,7 +131,7 @@ def overrun(hil_env, tmp_path_factory) -> dict:
             "--no-plot", "--sentinel", "--overrun", f"{OVERRUN_TICK}:{us}", *hil_env.rt_args()]
     assert main_hil(argv) == 0
     return {"summary": json.loads((out / "summary.json").read_text()), "us": us,
-            "controller": read_table(out / "controller.csv")}
+            "controller": read_record(out / "controller.csv")}
 
 
 def test_an_injected_overrun_is_counted_against_the_loop(overrun) -> None:
@@ -187,7 +188,7 @@ def test_tracks_the_offline_bench_within_the_derived_tolerance(run) -> None:
     h = second_half(ideal)
     dx = float(np.max(np.abs(d["x"][h] - ideal["x"][h])))
     m = run["summary"]
-    m0 = summarize(ideal)
+    m0 = dataclasses.asdict(summarize(ideal))
     REPORT.append(f"realtime tracking: max|e| {m['max_abs_error_m']:.3e} m vs offline "
                   f"{m0['max_abs_error_m']:.3e}, rms {m['rms_error_m']:.3e} vs "
                   f"{m0['rms_error_m']:.3e}; max |dx| {dx:.2e} <= tol {tol:.2e} m "

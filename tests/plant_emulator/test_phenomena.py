@@ -1,4 +1,4 @@
-"""The friction phenomena of thesis chapter 2 (sections 2.1-2.2.3, SPEC section 1), checked
+"""The friction phenomena of thesis chapter 2 (sections 2.1-2.2.3), checked
 on the model: the scalar friction functions driven kinematically (velocity imposed, the
 bristle state z integrated with scipy Radau at rtol 1e-9) and the real fixed-step `Plant`.
 
@@ -30,7 +30,7 @@ from plant_emulator.params import PlantParams
 from plant_emulator.stepper import Plant, PlantState
 
 P = PlantParams()
-DT = 1e-3  # the HIL loop period (SPEC section 4); the plant holds the force over it (ZOH)
+DT = 1e-3  # the HIL loop period (1 kHz reference rate); the plant holds the force over it (ZOH)
 RATE_PRE = 0.1  # N/s: slow force ramp, 1.5 N in 15 s = 100 bristle relaxation times (0.15 s)
 
 
@@ -38,14 +38,14 @@ RATE_PRE = 0.1  # N/s: slow force ramp, 1.5 N in 15 s = 100 bristle relaxation t
 
 
 def spec_f_ss(p: PlantParams, v: float) -> float:
-    """F_ss(v) = b v + sat(v) (alpha0 + alpha1 exp(-(v/v0)^2)), restated from SPEC section 1
+    """F_ss(v) = b v + sat(v) (alpha0 + alpha1 exp(-(v/v0)^2)), (eq. 2.8-2.9)
     independently of plant_emulator.friction."""
     s = max(-1.0, min(1.0, v / p.vc))
     return p.b * v + s * (p.alpha0 + p.alpha1 * math.exp(-((v / p.v0) ** 2)))
 
 
 def spec_g(p: PlantParams, v: float) -> float:
-    """g(v) = alpha0 + alpha1 exp(-(v/v0)^2) (SPEC section 1)."""
+    """g(v) = alpha0 + alpha1 exp(-(v/v0)^2) (eq. 2.4)."""
     return p.alpha0 + p.alpha1 * math.exp(-((v / p.v0) ** 2))
 
 

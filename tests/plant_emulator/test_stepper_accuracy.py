@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from controller.closed_loop import run_closed_loop
-from controller.pid import PID
-from controller.trajectory import Reference, task
+from controller.bench.closed_loop import run_closed_loop
+from controller.law.pid import PID
+from controller.law.reference import Reference, task
 from plant_emulator.friction import f_steady, z_steady
 from plant_emulator.params import PlantParams, variant
-from plant_emulator.reference import RadauPlant
+from plant_emulator.radau import RadauPlant
 from plant_emulator.stepper import Plant, PlantState
 
 BOUND_M = 1e-4  # issue 2: position within 1e-4 m of Radau over 50 s

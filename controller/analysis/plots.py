@@ -1,0 +1,100 @@
+"""Trace figures laid out like the thesis' chapter 2 / 5 plots (Agg, no display needed).
+
+Panels on a shared time axis: (1) position, actual vs desired (nominal, and with p.e. when
+present), (2) tracking error xd_nom - x, (3) control force u and friction F (and the
+compensator's estimate f_hat when the trace has it), and (4) the parameter estimates
+theta_hat when the trace has them (chapter 5 figures). `plot_hysteresis` draws friction and
+its estimate against velocity (fig. 5-5).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from controller.bench.closed_loop import Trace
+
+FIGSIZE = (10.0, 8.0)
+DPI = 120
+ESTIMATES = (("b_hat", r"$\hat b$"), ("alpha0_hat", r"$\hat\alpha_0$"),
+             ("alpha1_hat", r"$\hat\alpha_1$"))
+
+
+def plot_trace(trace: Trace, path: str | Path, title: str = "") -> Path:
+    """Render `trace` to a PNG at `path` (10 x 8 in, 120 dpi); returns the path."""
+    t = trace["t"]
+    x, xd, xd_nom = trace["x"], trace["xd"], trace["xd_nom"]
+    has_theta = all(name in trace.columns for name, _ in ESTIMATES)
+    fig = new_figure(FIGSIZE[0], FIGSIZE[1] * (4 / 3 if has_theta else 1.0))
+    axes = fig.subplots(4 if has_theta else 3, 1, sharex=True)
+    ax_x, ax_e, ax_u = axes[:3]
+
+    ax_x.plot(t, xd_nom, "--", color="tab:gray", lw=1.2, label="desired")
+    if not np.array_equal(xd, xd_nom):
+        ax_x.plot(t, xd, color="tab:green", lw=0.6, alpha=0.7, label="desired + p.e.")
+    ax_x.plot(t, x, color="tab:blue", lw=1.0, label="actual")
+    ax_x.set_ylabel("position [m]")
+    ax_x.legend(loc="best", fontsize="small")
+
+    ax_e.plot(t, 100.0 * (xd_nom - x), color="tab:red", lw=1.0)
+    ax_e.axhline(0.0, color="black", lw=0.5)
+    ax_e.set_ylabel("error $x_d - x$ [cm]")
+
+    ax_u.plot(t, trace["u"], color="tab:blue", lw=1.6, label="control u")
+    ax_u.plot(t, trace["F"], color="tab:orange", lw=0.8, label="friction F")
+    if "f_hat" in trace.columns:
+        ax_u.plot(t, trace["f_hat"], "--", color="tab:purple", lw=0.8, label=r"estimate $\hat F$")
+    ax_u.set_ylabel("force [N]")
+    ax_u.legend(loc="best", fontsize="small")
+    if has_theta:
+        ax_th = axes[3]
+        for name, label in ESTIMATES:
+            ax_th.plot(t, trace[name], lw=1.0, label=label)
+        ax_th.set_ylabel("estimates")
+        ax_th.legend(loc="best", fontsize="small", ncol=3)
+    axes[-1].set_xlabel("time [s]")
+
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    ax_u.set_xlim(t[0], t[-1] + trace.dt)
+    return save_figure(fig, path, title)
+
+
+def save_figure(fig: Figure, path: str | Path, title: str = "") -> Path:
+    """Title (if any), tight layout, write the PNG; returns the path."""
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out, format="png")
+    return out
+
+
+def new_figure(width: float, height: float) -> Figure:
+    """A figure on the Agg canvas, without touching pyplot's global backend."""
+    fig = Figure(figsize=(width, height), dpi=DPI)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def plot_hysteresis(trace: Trace, path: str | Path, title: str = "",
+                    t_from: float = 0.0) -> Path:
+    """Friction F and its estimate f_hat against velocity from `t_from` on (fig. 5-5)."""
+    keep = trace["t"] >= t_from
+    v = trace["v"][keep]
+    fig = new_figure(7.0, 5.0)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot(v, trace["F"][keep], color="tab:orange", lw=0.7, label="friction F")
+    if "f_hat" in trace.columns:
+        ax.plot(v, trace["f_hat"][keep], color="tab:purple", lw=0.7, alpha=0.8,
+                label=r"estimate $\hat F$")
+    ax.set_xlabel("velocity [m/s]")
+    ax.set_ylabel("force [N]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    if title:
+        ax.set_title(title)
+    return save_figure(fig, path)

@@ -1,0 +1,145 @@
+"""The offline bench: controller and plant in a fixed-step closed loop.
+
+Timing model (shared with the lockstep HIL): at tick k the plant state is sampled, the
+controller computes u_k with no computational delay, and u_k is held over [t_k, t_k+1).
+
+Optional wire model (`WireModel`): what the CAN link does to the loop, so the offline bench
+reproduces a HIL run bit for bit: the controller sees x, v as FEEDBACK carries them, the
+plant gets u as FORCE_CMD carries it, and (replaying a real-time run) over interval k the
+drive may hold the command of an earlier tick.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from controller.law.base import Controller
+from controller.law.reference import Reference, reference_for
+from controller.runtime.records import write_csv
+from plant_emulator.stepper import Plant, PlantState
+
+TRACE_COLUMNS = ("t", "x", "v", "z", "xd", "vd", "u", "F", "xd_nom")
+#: Extra columns of a run with a wire model: what crossed the link.
+WIRE_COLUMNS = ("x_meas", "v_meas", "u_applied")
+
+
+@dataclass
+class Trace:
+    """Per-tick record of a run; arrays share one length n_steps."""
+
+    dt: float
+    columns: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.columns)
+
+
+@dataclass(frozen=True)
+class WireModel:
+    """The CAN link between controller and plant.
+
+    feedback(x, v) -> the (x, v) the controller receives; force(u) -> the force the plant
+    applies for a command u. applied (optional, one entry per tick): the tick whose
+    command the drive holds over interval k (k itself when the command met its deadline,
+    an earlier tick on a miss, -1 for none, i.e. zero force / safe torque off).
+    """
+
+    feedback: Callable[[float, float], tuple[float, float]]
+    force: Callable[[float], float]
+    applied: Sequence[int] | None = None
+
+    @classmethod
+    def can(cls, applied: Sequence[int] | None = None) -> WireModel:
+        """The DBC's formats: FEEDBACK position/velocity, FORCE_CMD force (senders saturate)."""
+        from controller.bus import dbc, frames  # lazy: keeps the plain bench free of cantools
+
+        fx = dbc.signal_format("FEEDBACK", "Position")
+        fv = dbc.signal_format("FEEDBACK", "Velocity")
+        fu = dbc.signal_format("FORCE_CMD", "Force")
+
+        def wire(fmt: dbc.SignalFormat, value: float) -> float:
+            return frames.from_raw(fmt, frames.quantize(fmt, value).raw)
+
+        return cls(lambda x, v: (wire(fx, x), wire(fv, v)), lambda u: wire(fu, u), applied)
+
+
+def write_trace_csv(path: Path, trace: Trace) -> Path:
+    """trace.csv: one column per trace signal, 10 significant digits."""
+    names = trace.names
+    rows = zip(*(trace[name].tolist() for name in names), strict=True)
+    return write_csv(path, names, rows, float_format=lambda v: f"{v:.10g}")
+
+
+class PlantLike:
+    """What the loop needs from a plant (Plant or RadauPlant)."""
+
+    def advance(self, state: PlantState, force: float, dt: float) -> PlantState: ...
+
+
+def run_closed_loop(controller: Controller, plant: Plant | PlantLike, reference: Reference,
+                    duration: float, state: PlantState | None = None,
+                    progress: Callable[[float], None] | None = None,
+                    wire: WireModel | None = None) -> Trace:
+    """Run `duration` seconds at the controller's period and return the trace.
+
+    With `wire`, the loop goes through the link model and the trace gains WIRE_COLUMNS.
+    """
+    dt = controller.dt
+    n = round(duration / dt)
+    if n <= 0:
+        raise ValueError(f"duration {duration!r} is shorter than one period {dt!r}")
+    if wire is not None and wire.applied is not None and len(wire.applied) < n:
+        raise ValueError(f"wire.applied has {len(wire.applied)} entries for {n} ticks")
+    s = state or PlantState()
+    friction = plant.friction if isinstance(plant, Plant) else Plant(plant.params).friction
+    cols: dict[str, list[float]] = {c: [] for c in TRACE_COLUMNS}
+    if wire is not None:
+        cols.update({c: [] for c in WIRE_COLUMNS})
+    sent: list[float] = []  # wire force of every tick's command (replaying held commands)
+    tele: dict[str, list[float]] = {}
+    report_every = max(1, n // 100)
+    for k in range(n):
+        t = k * dt
+        s = PlantState(s.x, s.v, s.z, s.ua, t, s.h)  # pin time to the tick grid
+        ref = reference.sample(t)
+        ref_in = reference_for(controller, reference, t)
+        if wire is None:
+            u = u_plant = controller.step(s.x, s.v, ref_in)
+        else:
+            xm, vm = wire.feedback(s.x, s.v)
+            u = controller.step(xm, vm, ref_in)
+            sent.append(wire.force(u))
+            j = k if wire.applied is None else wire.applied[k]
+            if j > k:
+                raise ValueError(f"wire.applied[{k}] = {j} is a future tick")
+            u_plant = sent[j] if j >= 0 else 0.0
+            cols["x_meas"].append(xm)
+            cols["v_meas"].append(vm)
+            cols["u_applied"].append(u_plant)
+        cols["t"].append(t)
+        cols["x"].append(s.x)
+        cols["v"].append(s.v)
+        cols["z"].append(s.z)
+        cols["xd"].append(ref.xd)
+        cols["vd"].append(ref.vd)
+        cols["u"].append(u)
+        cols["F"].append(friction(s))
+        cols["xd_nom"].append(reference.nominal(t).xd)
+        for key, value in controller.telemetry().items():
+            tele.setdefault(key, []).append(value)
+        s = plant.advance(s, u_plant, dt)
+        if progress is not None and k % report_every == 0:
+            progress(k / n)
+    if progress is not None:
+        progress(1.0)
+    columns = {c: np.asarray(vals) for c, vals in cols.items()}
+    columns.update({c: np.asarray(vals) for c, vals in tele.items()})
+    return Trace(dt, columns)

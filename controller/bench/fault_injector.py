@@ -1,0 +1,197 @@
+"""Fault injection on the HIL bus: the frames a node must reject or react to.
+
+Frame builders (pure): `corrupt_crc`, `truncate` (wrong DLC), `unknown_id_frame`,
+`out_of_range_feedback` / `out_of_range_force` (the most negative raw pattern, which the
+DBC reserves: senders saturate, receivers reject), `reserved_bits` (an unused bit set),
+all with a correct CRC unless the CRC is the fault. Counter faults (skipped, repeated)
+and feedback that stops are sequences, played by the HIL tests' impersonating nodes
+(``tests/hil/fakes.py``). Every frame goes out through an `Injector`, which keeps the list
+of what it sent (to check that the frame log holds all of it).
+
+``python -m controller inject --config bus.conf --fault crc-feedback --fault flood ...``
+(`inject_live`) injects the non-sequence classes into a running loop from a third process
+and writes the frames it sent to ``--sent FILE`` (CSV: t_ns, id, hex data, kind).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+
+from controller.bus import dbc, frames
+from controller.bus.crc import frame_crc
+from controller.bus.frames import Frame
+from controller.runtime.records import atomic_write_text, read_csv, write_csv
+from controller.runtime.timing import Schedule, now_ns, wait_until
+
+#: IDs that the DBC does not define ("foreign" traffic).
+FOREIGN_BASE = 0x700
+LIVE_FAULTS = ("crc-feedback", "crc-force", "dlc-feedback", "dlc-force", "unknown",
+               "range-feedback", "range-force", "reserved-force", "flood")
+
+
+# ------------------------------------------------------------------ frame builders
+
+
+def raw_frame(message: str, raw: dict[str, int]) -> Frame:
+    """Pack raw signal values bit by bit (no range checks) and append a correct CRC."""
+    value = 0
+    for name, r in raw.items():
+        fmt = dbc.signal_format(message, name)
+        value |= (r & ((1 << fmt.bits) - 1)) << fmt.start
+    fid = dbc.DB.get_message_by_name(message).frame_id
+    data = bytearray(value.to_bytes(8, "little"))
+    data[7] = frame_crc(fid, data)
+    return Frame(fid, bytes(data))
+
+
+def with_crc(frame: Frame) -> Frame:
+    data = bytearray(frame.data)
+    data[7] = frame_crc(frame.arbitration_id, data)
+    return Frame(frame.arbitration_id, bytes(data))
+
+
+def corrupt_crc(frame: Frame) -> Frame:
+    """The same frame with a wrong CRC byte."""
+    data = bytearray(frame.data)
+    data[7] ^= 0x5A
+    return Frame(frame.arbitration_id, bytes(data))
+
+
+def truncate(frame: Frame, length: int = 7) -> Frame:
+    """The frame with a wrong DLC (first `length` bytes)."""
+    return Frame(frame.arbitration_id, frame.data[:length])
+
+
+def unknown_id_frame(i: int = 0) -> Frame:
+    """A standard frame whose ID is not in the DBC."""
+    fid = FOREIGN_BASE + (i % 0xF0)
+    assert fid not in {m.frame_id for m in dbc.DB.messages}
+    return Frame(fid, bytes([i & 0xFF, 0xDE, 0xAD, 0xBE, 0xEF, 0, 0, 0]))
+
+
+def out_of_range_feedback(tick: int) -> Frame:
+    """FEEDBACK with Position = -2^23 raw (outside the signal's range), CRC correct."""
+    lo = -(1 << (dbc.signal_format("FEEDBACK", "Position").bits - 1))
+    return raw_frame("FEEDBACK", {"Position": lo, "Velocity": 0, "Tick": tick % 256})
+
+
+def out_of_range_force(tick: int, alive: int) -> Frame:
+    """FORCE_CMD with Force = -2^31 raw (outside the signal's range), CRC correct."""
+    lo = -(1 << (dbc.signal_format("FORCE_CMD", "Force").bits - 1))
+    return raw_frame("FORCE_CMD", {"Force": lo, "Tick": tick % 256, "Alive": alive % 16})
+
+
+def reserved_bits(frame: Frame, bit: int = 32) -> Frame:
+    """The frame with reserved bit `bit` set (FORCE_CMD: bits 32..39), CRC recomputed."""
+    data = bytearray(frame.data)
+    data[bit // 8] |= 1 << (bit % 8)
+    return with_crc(Frame(frame.arbitration_id, bytes(data)))
+
+
+def feedback(x: float, v: float, tick: int) -> Frame:
+    return frames.encode_feedback(frames.Feedback(x, v, tick % 256), saturate=True)
+
+
+def force_command(u: float, tick: int, alive: int) -> Frame:
+    return frames.encode_force_command(frames.ForceCommand(u, tick % 256, alive % 16),
+                                       saturate=True)
+
+
+# ------------------------------------------------------------------ sending
+
+
+@dataclass(frozen=True)
+class Sent:
+    t_ns: int
+    arbitration_id: int
+    data: bytes
+    kind: str
+
+
+@dataclass
+class Injector:
+    """Sends frames on a bus and remembers each one."""
+
+    bus: can.BusABC
+    sent: list[Sent] = field(default_factory=list)
+
+    def send(self, frame: Frame, kind: str) -> None:
+        self.bus.send(can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
+                                  is_extended_id=False))
+        self.sent.append(Sent(now_ns(), frame.arbitration_id, bytes(frame.data), kind))
+
+    def flood(self, n: int, rate_hz: float, start: int = 0) -> None:
+        """`n` foreign frames, paced at `rate_hz` (an absolute schedule)."""
+        sched = Schedule.starting_now(rate_hz)
+        for i in range(n):
+            wait_until(sched.due(i), 0, time.sleep)
+            self.send(unknown_id_frame(start + i), "flood")
+
+    def write(self, path: Path) -> None:
+        write_csv(path, SENT_COLUMNS, ((s.t_ns, s.arbitration_id, s.data.hex(), s.kind)
+                                       for s in self.sent))
+
+
+SENT_COLUMNS = ("t_ns", "arbitration_id", "data", "kind")
+
+
+def read_sent(path: Path) -> list[Sent]:
+    header, rows = read_csv(path)
+    if tuple(header) != SENT_COLUMNS:
+        raise ValueError(f"{path}: not an injector record (header {header})")
+    return [Sent(int(t), int(i), bytes.fromhex(d), k) for t, i, d, k in rows]
+
+
+# ------------------------------------------------------------------ live injection
+
+
+def live_frames(kind: str, i: int) -> list[tuple[Frame, str]]:
+    """Frames of one non-sequence fault class for a running loop (all rejected by CRC,
+    DLC, ID, range or reserved bits before any counter check, so the loop's own counter
+    streams stay intact)."""
+    bogus = 77.0  # N: recognisable if it were ever applied
+    if kind == "crc-feedback":
+        return [(corrupt_crc(feedback(1.5, 0.5, i)), kind)]
+    if kind == "crc-force":
+        return [(corrupt_crc(force_command(bogus, i, i)), kind)]
+    if kind == "dlc-feedback":
+        return [(truncate(feedback(1.5, 0.5, i), 6), kind)]
+    if kind == "dlc-force":
+        return [(truncate(force_command(bogus, i, i), 7), kind)]
+    if kind == "unknown":
+        return [(unknown_id_frame(i), kind)]
+    if kind == "range-feedback":
+        return [(out_of_range_feedback(i), kind)]
+    if kind == "range-force":
+        return [(out_of_range_force(i, i), kind)]
+    if kind == "reserved-force":
+        return [(reserved_bits(force_command(bogus, i, i)), kind)]
+    if kind == "flood":
+        return [(unknown_id_frame(i * 8 + j), kind) for j in range(8)]
+    raise ValueError(f"unknown fault {kind!r}; known: {', '.join(LIVE_FAULTS)}")
+
+
+def inject_live(bus: can.BusABC, kinds: Sequence[str], count: int, rate_hz: float,
+                delay_s: float, wait_feedback_s: float, ready: Path | None = None) -> Injector:
+    """Wait up to `wait_feedback_s` for a FEEDBACK (a running loop), then send `count`
+    rounds of every fault class in `kinds` at `rate_hz`, the first `delay_s` later."""
+    inj = Injector(bus)
+    if ready is not None:
+        atomic_write_text(ready, "ready\n")
+    end = time.monotonic() + wait_feedback_s
+    while wait_feedback_s > 0 and time.monotonic() < end:
+        msg = bus.recv(0.1)
+        if msg is not None and msg.arbitration_id == frames.FEEDBACK_ID:
+            break
+    sched = Schedule.starting_now(rate_hz, round(delay_s * 1e9))
+    for i in range(count):
+        wait_until(sched.due(i), 0, time.sleep)
+        for kind in kinds:
+            for frame, k in live_frames(kind, i):
+                inj.send(frame, k)
+    return inj

@@ -1,0 +1,575 @@
+"""The HIL harness: plant emulator, controller and a frame logger as processes on one bus.
+
+``friction-hil hil --task step --controller static --duration 10 --mode realtime --out DIR``
+(or `main_hil` / `run_hil`): picks the transport (`controller.bus.transport.select_transport`:
+vcan0, else udp_multicast on lo in a private network namespace), writes a python-can
+config file for it, starts the frame logger (``python -m controller log``: a
+`can.Notifier` feeding `can.Logger`, i.e. a `can.BLFWriter`), the controller (``python -m controller
+run``) and the drive (``python -m plant_emulator``), runs the scenario, stops them (SIGTERM,
+then SIGKILL; every child also gets PR_SET_PDEATHSIG so none outlives the harness) and
+writes into DIR:
+
+- ``frames.blf``: every frame on the bus (read back with ``can.LogReader``),
+- ``timing.csv``: per cycle lateness, compute, turnaround and round-trip times,
+- ``trace.csv`` / ``trace.png`` / ``summary.json``: as ``friction-hil simulate`` writes
+  them (the trace gains x_meas, v_meas, u_applied); the summary adds deadline misses,
+  turnaround / compute / wake-up lateness percentiles, frames lost and rejected per
+  node, CPU per node and bus load,
+- ``drive.csv`` / ``controller.csv`` / ``*.json`` / ``*.log``: each node's own record,
+  summary and log.
+
+`offline_replay` runs the offline bench with the CAN wire model and the drive's record of
+which command it applied, which reproduces a run bit for bit (a lockstep run needs no
+record: every tick applies its own command).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from controller.bench.closed_loop import (
+    TRACE_COLUMNS,
+    WIRE_COLUMNS,
+    Trace,
+    WireModel,
+    run_closed_loop,
+    write_trace_csv,
+)
+from controller.bench.scenario import Scenario, run_summary
+from controller.bench.stall_sentinel import (
+    MAX_CPUS,
+    PRIORITY,
+    Attribution,
+    SentinelConfig,
+    attribute_misses,
+    read_gaps,
+    stalled_intervals,
+)
+from controller.bench.summary import (
+    BusLoad,
+    ComputeStats,
+    CpuInfo,
+    CpuShare,
+    FaultsInfo,
+    FramesInfo,
+    HilInfo,
+    HilSummary,
+    LoggerSummary,
+    PlatformStalls,
+)
+from controller.bus.busload import bus_load, mean_bits_per_cycle
+from controller.bus.report import NodeSummary
+from controller.bus.schedule import hil_schedule
+from controller.bus.transport import (
+    RCVBUF_BYTES,
+    BusSetup,
+    TransportKind,
+    open_bus,
+    select_transport,
+    write_bus_config,
+)
+from controller.fixed.registry import build_controller
+from controller.node import BASE_COLUMNS, ControllerSummary, Limits
+from controller.runtime.process import die_with_parent
+from controller.runtime.records import (
+    from_jsonable,
+    read_float_columns,
+    read_json,
+    write_csv,
+    write_json,
+)
+from controller.runtime.timing import latency_stats
+from plant_emulator.node import DriveSummary
+from plant_emulator.stepper import Plant
+
+HilMode = Literal["realtime", "lockstep"]
+LOG_FILE = "frames.blf"
+LOGGER_GRACE_S = 30.0  # the frame logger's time to drain and close its file after SIGTERM
+INJECTED_FILE = "injected.csv"
+
+
+class HilError(RuntimeError):
+    """A node failed to start, crashed or the run timed out (children are stopped)."""
+
+
+# ------------------------------------------------------------------ processes
+
+
+def _preexec() -> None:  # runs in the child between fork and exec
+    die_with_parent(signal.SIGKILL)
+
+
+@dataclass
+class Child:
+    """One node process: its log file and ready marker."""
+
+    name: str
+    proc: subprocess.Popen[bytes]
+    log: Path
+    ready: Path
+
+    def log_tail(self, n: int = 30) -> str:
+        try:
+            return "\n".join(self.log.read_text(errors="replace").splitlines()[-n:])
+        except OSError:
+            return ""
+
+    def wait_ready(self, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        while not self.ready.exists():
+            if self.proc.poll() is not None:
+                raise HilError(f"{self.name} exited with {self.proc.returncode} before it "
+                               f"was ready:\n{self.log_tail()}")
+            if time.monotonic() > end:
+                raise HilError(f"{self.name} not ready after {timeout:g} s:\n{self.log_tail()}")
+            time.sleep(0.01)
+
+    def stop(self, grace: float = 5.0) -> int:
+        """SIGTERM, wait `grace` s, then SIGKILL; returns the exit code."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(grace)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        return self.proc.returncode
+
+
+def child_env() -> dict[str, str]:
+    """The harness' environment without python-can's CAN_* config variables."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CAN_")}
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+class Session:
+    """A bus with a frame logger; starts node processes on it and stops them all.
+
+    ``with Session(out) as s: s.spawn("controller", [...]); ...``. The calling process
+    may join the bus itself (`open_bus`), e.g. a test's fault injector.
+    """
+
+    def __init__(self, out: Path, transport: TransportKind = "auto", channel: str = "vcan0",
+                 log_frames: bool = True, startup_timeout: float = 120.0,
+                 logger_grace: float = LOGGER_GRACE_S) -> None:
+        self.out = Path(out)
+        self.transport, self.channel = transport, channel
+        self.log_frames = log_frames
+        self.startup_timeout = startup_timeout
+        self.logger_grace = logger_grace
+        self.children: list[Child] = []
+        self.setup: BusSetup | None = None
+        self.config: Path = self.out / "bus.conf"
+        self.logger: Child | None = None
+        self.logger_rc: int | None = None  # the frame logger's exit code, once stopped
+
+    def __enter__(self) -> Session:
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.setup = select_transport(self.transport, self.channel)
+        write_bus_config(self.config, self.setup.settings)
+        try:
+            if self.log_frames:
+                self.logger = self.spawn("logger", ["-m", "controller", "log", "--out",
+                                                    str(self.out / LOG_FILE), "--summary",
+                                                    str(self.out / "logger.json")])
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def check_logger(self) -> None:
+        """After `close`: raise `HilError` unless the frame logger exited cleanly."""
+        if self.logger is None or self.logger_rc == 0:
+            return
+        how = (f"killed after the {self.logger_grace:g} s stop grace"
+               if self.logger_rc == -signal.SIGKILL else f"exit code {self.logger_rc}")
+        raise HilError(f"the frame logger did not finish ({how}): {self.out / LOG_FILE} may "
+                       f"be incomplete\n{self.logger.log_tail()}")
+
+    def bus_args(self) -> list[str]:
+        return ["--config", str(self.config)]
+
+    def open_bus(self, rcvbuf: int | None = RCVBUF_BYTES):  # -> can.BusABC
+        """A bus client in this process on the session's bus."""
+        return open_bus(rcvbuf=rcvbuf, config=self.config)
+
+    def spawn(self, name: str, args: Sequence[str], wait_ready: bool = True,
+              bus: bool = True) -> Child:
+        """Start ``python ARGS [--config bus.conf] --ready FILE`` with output to NAME.log."""
+        ready = self.out / f".{name}.ready"
+        ready.unlink(missing_ok=True)
+        log = self.out / f"{name}.log"
+        argv = [sys.executable, *args, *(self.bus_args() if bus else []), "--ready", str(ready)]
+        with open(log, "wb") as fh:
+            proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=fh,
+                                    stderr=subprocess.STDOUT, env=child_env(),
+                                    preexec_fn=_preexec)
+        child = Child(name, proc, log, ready)
+        self.children.append(child)
+        if wait_ready:
+            child.wait_ready(self.startup_timeout)
+        return child
+
+    def close(self) -> None:
+        """Stop every node (the logger last, after it has drained the bus)."""
+        nodes = [c for c in self.children if c is not self.logger]
+        for child in nodes:
+            child.stop()
+        if self.logger is not None:
+            self.logger_rc = self.logger.stop(grace=self.logger_grace)
+        for child in self.children:
+            if child.proc.poll() is None:  # pragma: no cover - stop() kills
+                child.proc.kill()
+                child.proc.wait()
+            child.ready.unlink(missing_ok=True)
+
+
+# ------------------------------------------------------------------ a run
+
+
+@dataclass(frozen=True)
+class HilConfig:
+    """One HIL run: the scenario plus harness and node settings."""
+
+    scenario: Scenario
+    mode: HilMode = "realtime"
+    transport: TransportKind = "auto"
+    channel: str = "vcan0"
+    stale_cycles: int = 10
+    cmd_timeout_cycles: int = 10
+    limits: Limits = field(default_factory=Limits)
+    spin_us: float | None = None  # None: 200 us with >= 2 CPUs, else 0 (sleep only)
+    timeout: float | None = None  # wall seconds for the run (None: from the duration)
+    pin_cpus: bool = False  # drive on the last CPU, controller on the first
+    rt_priority: int = 0  # SCHED_FIFO priority of both nodes (root; 0: normal scheduling)
+    start_delay: float = 0.5  # s from the drive's start to tick 0 (real time)
+    plot: bool = True
+    log_frames: bool = True
+    inject: tuple[str, ...] = ()  # fault_injector.LIVE_FAULTS sent by a third process
+    inject_count: int = 20  # per class
+    inject_rate: float = 20.0  # injections per second
+    overruns: tuple[tuple[int, int], ...] = ()  # (tick, us): controller busy-waits (tests)
+    sentinel: bool = False  # real time: stall sentinels attribute misses (root; they cost)
+
+    @property
+    def spin(self) -> float:
+        if self.spin_us is not None:
+            return self.spin_us
+        return 200.0 if (os.cpu_count() or 1) >= 2 else 0.0
+
+    @property
+    def wall_timeout(self) -> float:
+        if self.timeout is not None:
+            return self.timeout
+        return 120.0 + 3.0 * self.scenario.duration + 0.05 * self.scenario.n_steps
+
+
+def override_args(s: Scenario, scope: str) -> list[str]:
+    """``--set SCOPE.NAME=VALUE`` options of the scenario's overrides in one scope."""
+    args = []
+    for key, value in s.overrides.items():
+        if key.split(".")[0] == scope:
+            args += ["--set", f"{key}={value!r}" if not isinstance(value, str)
+                     else f"{key}={value}"]
+    return args
+
+
+def control_args(s: Scenario) -> list[str]:
+    """Command-line options that rebuild the scenario's control law exactly (floats as
+    repr): what ``python -m controller run`` is given."""
+    args = ["--task", s.task, "--controller", s.controller, "--duration", repr(s.duration),
+            "--rate", repr(s.rate_hz), "--arith", s.arith]
+    for tone in s.pe:
+        args += ["--pe", f"{tone.amplitude!r}@{tone.hz!r}@{tone.phase!r}"]
+    return args + override_args(s, "controller")
+
+
+def controller_args(cfg: HilConfig) -> list[str]:
+    s = cfg.scenario
+    lim = cfg.limits
+    args = ["-m", "controller", "run", *control_args(s), "--stale-cycles",
+            str(cfg.stale_cycles), "--force-limit", repr(lim.force), "--x-min", repr(lim.x_min),
+            "--x-max", repr(lim.x_max), "--v-max", repr(lim.v_max), "--idle-exit", "30"]
+    if cfg.mode == "lockstep":  # no wall-clock period: stale only after a long silence
+        args += ["--stale-timeout", "10"]
+    for tick, us in cfg.overruns:
+        args += ["--overrun", f"{tick}:{us}"]
+    return args
+
+
+def drive_args(cfg: HilConfig) -> list[str]:
+    s = cfg.scenario
+    args = ["-m", "plant_emulator", "--mode", cfg.mode, "--rate", repr(s.rate_hz),
+            "--duration", repr(s.duration), "--variant", s.variant,
+            "--cmd-timeout-cycles", str(cfg.cmd_timeout_cycles), "--spin-us", repr(cfg.spin),
+            "--start-delay", repr(cfg.start_delay)]
+    return args + override_args(s, "plant")
+
+
+def sentinel_plan(cfg: HilConfig) -> tuple[list[int], str]:
+    """CPUs to watch with a stall sentinel each, or ([], why none can attribute)."""
+    if cfg.mode != "realtime":
+        return [], "lockstep: no deadlines"
+    if not cfg.sentinel:
+        return [], "no stall sentinels (--sentinel)"
+    if os.geteuid() != 0:
+        return [], "not root: a sentinel cannot outrank the nodes (SCHED_FIFO)"
+    if cfg.rt_priority >= PRIORITY:
+        return [], f"nodes at SCHED_FIFO {cfg.rt_priority}: no priority above them"
+    n_cpu = os.cpu_count() or 1
+    cpus = sorted({0, n_cpu - 1}) if cfg.pin_cpus and n_cpu > 1 else sorted(
+        os.sched_getaffinity(0))
+    if len(cpus) > MAX_CPUS:
+        return [], f"{len(cpus)} CPUs: more than {MAX_CPUS} sentinels; pin the nodes"
+    return cpus, ""
+
+
+def sentinel_files(out: Path, cpu: int) -> tuple[Path, Path]:
+    return out / f"sentinel-cpu{cpu}.csv", out / f"sentinel-cpu{cpu}.json"
+
+
+@dataclass
+class HilResult:
+    trace: Trace
+    summary: HilSummary
+    out: Path
+    drive: dict[str, np.ndarray]
+    controller: dict[str, np.ndarray]
+
+
+def run_hil(cfg: HilConfig, out: str | Path,
+            notice: Callable[[str], object] = print) -> HilResult:
+    """Run one HIL scenario with node processes; write and return its results."""
+    out = Path(out)
+    n_cpu = os.cpu_count() or 1
+    start = time.perf_counter()
+    with Session(out, cfg.transport, cfg.channel, cfg.log_frames) as sess:
+        assert sess.setup is not None
+        if sess.setup.notice:
+            notice(f"friction-hil hil: {sess.setup.notice}")
+        pin_c = ["--cpu", "0"] if cfg.pin_cpus and n_cpu > 1 else []
+        pin_d = ["--cpu", str(n_cpu - 1)] if cfg.pin_cpus and n_cpu > 1 else []
+        if cfg.rt_priority:
+            pin_c += ["--rt-priority", str(cfg.rt_priority)]
+            pin_d += ["--rt-priority", str(cfg.rt_priority)]
+        sentinel = SentinelConfig.for_rate(cfg.scenario.rate_hz)
+        plan = sentinel_plan(cfg)
+        for cpu in plan[0]:
+            gaps, summary = sentinel_files(out, cpu)
+            sess.spawn(f"sentinel{cpu}", ["-m", "controller", "sentinel", "--cpu", str(cpu),
+                                          "--period-us", repr(sentinel.period_ns / 1e3),
+                                          "--threshold-us", repr(sentinel.threshold_ns / 1e3),
+                                          "--out", str(gaps), "--summary", str(summary)],
+                       bus=False)
+        ctrl = sess.spawn("controller", [*controller_args(cfg), *pin_c, "--log",
+                                         str(out / "controller.csv"), "--summary",
+                                         str(out / "controller.json")])
+        injector = None
+        if cfg.inject:  # before the drive: it starts at the first FEEDBACK
+            faults = [a for kind in cfg.inject for a in ("--fault", kind)]
+            injector = sess.spawn("injector", ["-m", "controller", "inject", *faults,
+                                               "--count", str(cfg.inject_count), "--rate",
+                                               repr(cfg.inject_rate), "--delay", "0.2",
+                                               "--sent", str(out / INJECTED_FILE)])
+        drive = sess.spawn("drive", [*drive_args(cfg), *pin_d, "--log", str(out / "drive.csv"),
+                                     "--summary", str(out / "drive.json")])
+        try:
+            drive.proc.wait(cfg.wall_timeout)
+        except subprocess.TimeoutExpired:
+            raise HilError(f"drive still running after {cfg.wall_timeout:g} s; stopped all "
+                           f"nodes\n{drive.log_tail()}") from None
+        if drive.proc.returncode != 0:
+            raise HilError(f"drive exited with {drive.proc.returncode}:\n{drive.log_tail()}")
+        try:
+            ctrl.proc.wait(5.0)  # it exits after answering the last tick
+        except subprocess.TimeoutExpired:
+            ctrl.stop()
+        if ctrl.proc.returncode not in (0, -signal.SIGTERM):
+            raise HilError(f"controller exited with {ctrl.proc.returncode}:\n"
+                           f"{ctrl.log_tail()}")
+        if injector is not None:
+            try:
+                injector.proc.wait(30.0)
+            except subprocess.TimeoutExpired:
+                injector.stop()
+        setup = sess.setup
+    sess.check_logger()
+    wall = time.perf_counter() - start
+    return collect(cfg, out, setup, wall, plan)
+
+
+# ------------------------------------------------------------------ results
+
+
+def read_record(path: Path) -> dict[str, np.ndarray]:
+    """A node's per-cycle record (CSV) as float arrays (bit-exact)."""
+    return {k: np.asarray(v, dtype=float) for k, v in read_float_columns(path).items()}
+
+
+def read_summary(path: Path, cls: type) -> object | None:
+    """A node's JSON summary as its dataclass, None if the node wrote none."""
+    return from_jsonable(cls, read_json(path)) if path.exists() else None
+
+
+def merge_trace(cfg: HilConfig, drive: dict[str, np.ndarray],
+                ctrl: dict[str, np.ndarray]) -> Trace:
+    """The run as a `Trace` with the offline bench's columns (+ WIRE_COLUMNS)."""
+    s = cfg.scenario
+    n = len(drive["tick"])
+    ticks = drive["tick"].astype(int)
+    row_of = {int(k): i for i, k in enumerate(ctrl["tick"])} if len(ctrl["tick"]) else {}
+    idx = np.array([row_of.get(int(k), -1) for k in ticks], dtype=int)
+    have = idx >= 0
+
+    def from_ctrl(name: str) -> np.ndarray:
+        col = np.full(n, math.nan)
+        if name in ctrl:
+            col[have] = ctrl[name][idx[have]]
+        return col
+
+    ref = s.control.reference()
+    xd, vd, xd_nom = from_ctrl("xd"), from_ctrl("vd"), from_ctrl("xd_nom")
+    for i in np.flatnonzero(~np.isfinite(xd)):  # ticks the controller did not answer
+        sample = ref.sample(drive["t"][i])
+        xd[i], vd[i], xd_nom[i] = sample.xd, sample.vd, ref.nominal(drive["t"][i]).xd
+    columns = {"t": drive["t"], "x": drive["x"], "v": drive["v"], "z": drive["z"],
+               "xd": xd, "vd": vd, "u": from_ctrl("u"), "F": drive["F"], "xd_nom": xd_nom,
+               "x_meas": from_ctrl("x_meas"), "v_meas": from_ctrl("v_meas"),
+               "u_applied": drive["u_applied"]}
+    assert set(columns) == set(TRACE_COLUMNS) | set(WIRE_COLUMNS)
+    for name in ctrl:
+        if name not in BASE_COLUMNS:
+            columns[name] = from_ctrl(name)
+    return Trace(1.0 / s.rate_hz, columns)
+
+
+def timing_table(drive: dict[str, np.ndarray], ctrl: dict[str, np.ndarray]
+                 ) -> tuple[list[str], list[tuple[object, ...]]]:
+    """Per-cycle timing rows joined by tick (times in us, NaN where not measured)."""
+    row_of = {int(k): i for i, k in enumerate(ctrl["tick"])} if len(ctrl["tick"]) else {}
+    names = ["tick", "late", "cmd_tick", "wake_lateness_us", "drive_compute_us",
+             "ctrl_compute_us", "turnaround_us", "feedback_latency_us", "loop_rtt_us"]
+    rows = []
+    for i, k in enumerate(drive["tick"].astype(int)):
+        j = row_of.get(int(k))
+        fb_tx = drive["fb_tx_ns"][i]
+        cmd_rx = drive["cmd_rx_ns"][i]
+        c_comp = ctrl["compute_ns"][j] / 1e3 if j is not None else math.nan
+        c_turn = ctrl["turnaround_ns"][j] / 1e3 if j is not None else math.nan
+        fb_lat = (ctrl["kernel_rx_ns"][j] - fb_tx) / 1e3 if j is not None else math.nan
+        rtt = (cmd_rx - fb_tx) / 1e3 if cmd_rx >= 0 else math.nan
+        rows.append((k, int(drive["late"][i]), int(drive["cmd_tick"][i]),
+                     drive["lateness_ns"][i] / 1e3, drive["compute_ns"][i] / 1e3, c_comp,
+                     c_turn, fb_lat, rtt))
+    return names, rows
+
+
+def _cpu(summary: NodeSummary | LoggerSummary | None) -> CpuShare:
+    if summary is None:
+        return CpuShare(math.nan, math.nan, math.nan, math.nan)
+    loop = getattr(summary, "loop_s", summary.wall_s)
+    return CpuShare.of(summary.cpu_user_s, summary.cpu_sys_s, loop, summary.wall_s)
+
+
+def _bus_load(rate_hz: float, logged: int, seconds: float) -> BusLoad:
+    bits = mean_bits_per_cycle(hil_schedule())
+    return BusLoad(bits, bus_load(bits, 500e3, rate_hz), bus_load(bits, 1e6, rate_hz), logged,
+                   logged / seconds if seconds > 0 else math.nan)
+
+
+def attribute(cfg: HilConfig, out: Path, drive: dict[str, np.ndarray],
+              plan: tuple[list[int], str]) -> tuple[Attribution, PlatformStalls]:
+    """Split the drive's late ticks by the gaps of the sentinels `plan` started
+    (`sentinel_plan`; `controller.bench.stall_sentinel`)."""
+    late = [int(k) for k in drive["tick"][drive["late"] > 0]]
+    cpus, reason = plan
+    files = [sentinel_files(out, cpu) for cpu in cpus]
+    if cpus and not all(g.exists() for g, _ in files):
+        cpus, reason = [], "a sentinel wrote no record"
+    if not cpus:
+        return Attribution(False, (), tuple(late), reason), PlatformStalls(False, reason)
+    intervals = stalled_intervals([read_gaps(g) for g, _ in files])
+    due = (drive["wake_ns"] - drive["lateness_ns"]).astype(np.int64)
+    period = round(1e9 / cfg.scenario.rate_hz)
+    platform, loop = attribute_misses(late, due, period, intervals)
+    lengths = [b - a for a, b in intervals]
+    stalls = PlatformStalls(True, "", cpus, len(intervals), sum(lengths) / 1e6,
+                            max(lengths, default=0) / 1e6,
+                            [read_json(s) for _, s in files if s.exists()])
+    return Attribution(True, platform, loop), stalls
+
+
+def collect(cfg: HilConfig, out: Path, setup: BusSetup, wall: float,
+            plan: tuple[list[int], str]) -> HilResult:
+    """Read the nodes' outputs back; write trace.csv, timing.csv and summary.json."""
+    s = cfg.scenario
+    drive = read_record(out / "drive.csv")
+    ctrl = read_record(out / "controller.csv")
+    d_sum = read_summary(out / "drive.json", DriveSummary)
+    c_sum = read_summary(out / "controller.json", ControllerSummary)
+    l_sum = read_summary(out / "logger.json", LoggerSummary)
+    assert d_sum is None or isinstance(d_sum, DriveSummary)
+    assert c_sum is None or isinstance(c_sum, ControllerSummary)
+    assert l_sum is None or isinstance(l_sum, LoggerSummary)
+    if len(drive["tick"]) < 2 or d_sum is None:
+        raise HilError(f"the drive recorded {len(drive['tick'])} ticks")
+    trace = merge_trace(cfg, drive, ctrl)
+    names, rows = timing_table(drive, ctrl)
+    write_csv(out / "timing.csv", names, rows)
+    n = len(drive["tick"])
+    misses = int(np.sum(drive["late"]))
+    attribution, stalls = attribute(cfg, out, drive, plan)
+    empty = latency_stats([])
+    summary = HilSummary(
+        run=run_summary(s, trace, wall),
+        hil=HilInfo(cfg.mode, setup.kind, setup.describe(), setup.notice, cfg.spin,
+                    len(ctrl["tick"])),
+        deadline_misses=misses,
+        deadline_miss_fraction=misses / n,
+        late_ticks=list(d_sum.late_ticks),
+        miss_attribution=attribution,
+        platform_stalls=stalls,
+        turnaround_us=latency_stats(ctrl["turnaround_ns"]),
+        compute_us=ComputeStats(latency_stats(ctrl["compute_ns"]),
+                                latency_stats(drive["compute_ns"])),
+        wakeup_lateness_us=latency_stats(drive["lateness_ns"][1:]) if cfg.mode == "realtime"
+        else empty,
+        loop_rtt_us=latency_stats([1e3 * r for _k, *_, r in rows]),
+        frames=FramesInfo(d_sum.rx, c_sum.rx if c_sum else None, dict(d_sum.tx),
+                          dict(c_sum.tx) if c_sum else {},
+                          l_sum.frames if l_sum else None,
+                          LOG_FILE if cfg.log_frames else None),
+        faults=FaultsInfo(list(c_sum.fault_events) if c_sum else [], d_sum.sto),
+        cpu=CpuInfo(_cpu(d_sum), _cpu(c_sum), _cpu(l_sum)),
+        bus_load=_bus_load(s.rate_hz, l_sum.frames if l_sum else 0, d_sum.loop_s),
+    )
+    write_results(trace, summary, out)
+    return HilResult(trace, summary, out, drive, ctrl)
+
+
+def write_results(trace: Trace, summary: HilSummary, out: Path) -> None:
+    """trace.csv (as `friction-hil simulate` writes it) and summary.json."""
+    write_trace_csv(out / "trace.csv", trace)
+    write_json(out / "summary.json", summary)
+
+
+def offline_replay(scenario: Scenario, applied: Sequence[int] | None = None) -> Trace:
+    """The offline bench through `WireModel.can(applied)`: what a HIL run must equal."""
+    s = scenario
+    return run_closed_loop(build_controller(s.control), Plant(s.plant), s.control.reference(),
+                           s.duration, wire=WireModel.can(applied))

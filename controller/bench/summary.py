@@ -1,0 +1,193 @@
+"""Typed summaries of a run: `Metrics` (figures over the second half), `RunSummary`
+(``friction-hil simulate``) and `HilSummary` (``friction-hil hil``, built from the node
+summaries of `controller.node`, `plant_emulator.node` and the frame logger's). JSON keys
+and their order are the dataclass fields' (`to_json`), and every reader works on the
+dataclasses, so a misspelt key is a type error, not a KeyError.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from controller.bench.stall_sentinel import Attribution
+from controller.bus.receiver import RxStats
+from controller.law.params import ControllerParams
+from controller.law.reference import Tone
+from controller.node import FaultEvent
+from controller.runtime.records import jsonable
+from controller.runtime.timing import LatencyStats
+from plant_emulator.node import StoEvent
+from plant_emulator.params import PlantParams
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """Figures of merit over the second half of a run (after transients): error to the
+    nominal trajectory (without p.e.), share of samples stuck (|v| < vc), force level."""
+
+    duration_s: float
+    max_abs_error_m: float
+    rms_error_m: float
+    stick_fraction: float
+    max_abs_force_n: float
+    peak_force_n: float  # over the whole run
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """What ``friction-hil simulate`` reports of one scenario (`to_json` flattens the
+    metrics into the top level, as the summary.json of every run has them)."""
+
+    task: str
+    controller: str
+    variant: str
+    arith: str
+    rate_hz: float
+    pe: tuple[Tone, ...]
+    overrides: dict[str, object]
+    metrics: Metrics
+    n_steps: int
+    wall_time_s: float
+    plant_params: PlantParams
+    controller_params: ControllerParams
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name == "metrics":
+                out.update(jsonable(value))
+            else:
+                out[f.name] = jsonable(value)
+        return out
+
+
+@dataclass(frozen=True)
+class LoggerSummary:
+    """logger.json: frames written to the log file."""
+
+    node: str
+    frames: int
+    file: str
+    cpu_user_s: float
+    cpu_sys_s: float
+    wall_s: float
+
+
+# --------------------------------------------------------------------------- HIL
+
+
+@dataclass(frozen=True)
+class HilInfo:
+    mode: str
+    transport: str
+    bus: str
+    notice: str
+    spin_us: float
+    controller_cycles: int
+
+
+@dataclass(frozen=True)
+class PlatformStalls:
+    """Intervals when every watched CPU was stalled at once (`controller.bench.stall_sentinel`)."""
+
+    available: bool
+    reason: str = ""
+    cpus: list[int] = field(default_factory=list)
+    intervals: int = 0
+    ms_total: float = 0.0
+    ms_max: float = 0.0
+    sentinels: list[dict[str, Any]] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class ComputeStats:
+    controller: LatencyStats
+    drive: LatencyStats
+
+
+@dataclass(frozen=True)
+class FramesInfo:
+    drive: RxStats | None
+    controller: RxStats | None
+    drive_tx: dict[str, int]
+    controller_tx: dict[str, int]
+    logged: int | None
+    log_file: str | None
+
+
+@dataclass(frozen=True)
+class FaultsInfo:
+    controller: list[FaultEvent]
+    drive: StoEvent | None
+
+
+@dataclass(frozen=True)
+class CpuShare:
+    """CPU seconds of a node and their share of its wall time."""
+
+    user_s: float
+    sys_s: float
+    loop_s: float
+    cpu_fraction_of_wall: float
+
+    @classmethod
+    def of(cls, user_s: float, sys_s: float, loop_s: float, wall_s: float) -> CpuShare:
+        return cls(user_s, sys_s, loop_s, (user_s + sys_s) / wall_s if wall_s > 0 else
+                   float("nan"))
+
+
+@dataclass(frozen=True)
+class CpuInfo:
+    drive: CpuShare
+    controller: CpuShare
+    logger: CpuShare
+
+
+@dataclass(frozen=True)
+class BusLoad:
+    bits_per_cycle: float
+    load_500k: float
+    load_1M: float
+    frames_logged: int
+    frames_per_s_logged: float
+
+
+@dataclass(frozen=True)
+class HilSummary:
+    """What ``friction-hil hil`` reports: the run's figures as `RunSummary` has them, then
+    the harness' (deadline misses and their attribution, latencies, frames, faults, CPU,
+    bus load)."""
+
+    run: RunSummary
+    hil: HilInfo
+    deadline_misses: int
+    deadline_miss_fraction: float
+    late_ticks: list[int]
+    miss_attribution: Attribution
+    platform_stalls: PlatformStalls
+    turnaround_us: LatencyStats
+    compute_us: ComputeStats
+    wakeup_lateness_us: LatencyStats
+    loop_rtt_us: LatencyStats
+    frames: FramesInfo
+    faults: FaultsInfo
+    cpu: CpuInfo
+    bus_load: BusLoad
+
+    @property
+    def n_steps(self) -> int:
+        return self.run.n_steps
+
+    @property
+    def metrics(self) -> Metrics:
+        return self.run.metrics
+
+    def to_json(self) -> dict[str, Any]:
+        out = self.run.to_json()
+        for f in dataclasses.fields(self)[1:]:
+            value = getattr(self, f.name)
+            out[f.name] = value.to_json() if hasattr(value, "to_json") else jsonable(value)
+        return out

@@ -1,0 +1,143 @@
+"""``friction-hil hil``: the drive emulator and the controller as processes on a CAN bus."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from controller.analysis.outputs import scenario_title
+from controller.analysis.plots import plot_trace
+from controller.bench.hil import LOG_FILE, HilConfig, HilError, run_hil
+from controller.bench.summary import FaultsInfo, HilSummary
+from controller.bus.transport import TransportError
+from controller.cli.args import check_out_dir
+from controller.cli.errors import PROG, CliError
+from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
+from controller.node import Limits, parse_overrun
+from controller.runtime.records import json_text
+
+
+def add_hil_arguments(p: argparse.ArgumentParser) -> None:
+    add_scenario_arguments(p)
+    g = p.add_argument_group("HIL")
+    g.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
+    g.add_argument("--transport", choices=("auto", "socketcan", "udp-loopback"),
+                   default="auto", help="auto: vcan0 if usable, else udp_multicast on lo "
+                                        "in a private network namespace")
+    g.add_argument("--channel", default="vcan0", help="SocketCAN channel (default vcan0)")
+    g.add_argument("--out", default="out/hil", metavar="DIR", help="output folder")
+    g.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    g.add_argument("--stale-cycles", type=int, default=10, metavar="N")
+    g.add_argument("--cmd-timeout-cycles", type=int, default=10, metavar="N")
+    g.add_argument("--force-limit", type=float, default=Limits.force, metavar="N")
+    g.add_argument("--x-min", type=float, default=Limits.x_min, metavar="M")
+    g.add_argument("--x-max", type=float, default=Limits.x_max, metavar="M")
+    g.add_argument("--v-max", type=float, default=Limits.v_max, metavar="M_S")
+    g.add_argument("--spin-us", type=float, default=None,
+                   help="drive polls this long before each tick (default 200, 0 on 1 CPU)")
+    g.add_argument("--pin-cpus", action="store_true", help="pin drive and controller to CPUs")
+    g.add_argument("--rt-priority", type=int, default=0, metavar="P",
+                   help="SCHED_FIFO priority of both nodes (root; default 0: normal)")
+    g.add_argument("--start-delay", type=float, default=0.5, metavar="S",
+                   help="real time: from the drive's start to tick 0 (default 0.5)")
+    g.add_argument("--timeout", type=float, default=None, metavar="S",
+                   help="wall-clock limit of the run")
+    g.add_argument("--no-plot", dest="plot", action="store_false", help="skip trace.png")
+    g.add_argument("--sentinel", action="store_true",
+                   help="real time, root: stall sentinels (SCHED_FIFO 99, one per CPU) split "
+                        "the misses into loop and platform ones; their wake-ups perturb a "
+                        "1 kHz loop (about 2x the misses here)")
+    g.add_argument("--overrun", action="append", default=[], metavar="TICK:US",
+                   help="timing fault: the controller busy-waits US microseconds before "
+                        "answering TICK (repeatable)")
+
+
+def config_from_args(args: argparse.Namespace) -> HilConfig:
+    scenario = scenario_from_args(args)
+    check_out_dir(args.out)
+    try:
+        limits = Limits(args.force_limit, args.x_min, args.x_max, args.v_max)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    if args.stale_cycles < 1 or args.cmd_timeout_cycles < 1:
+        raise CliError("--stale-cycles and --cmd-timeout-cycles must be >= 1")
+    try:
+        overruns = tuple(parse_overrun(text) for text in args.overrun)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    return HilConfig(scenario, args.mode, args.transport, args.channel, args.stale_cycles,
+                     args.cmd_timeout_cycles, limits, args.spin_us, args.timeout,
+                     args.pin_cpus, args.rt_priority, args.start_delay, args.plot,
+                     overruns=overruns, sentinel=args.sentinel)
+
+
+def format_hil(m: HilSummary) -> str:
+    t = m.turnaround_us
+    e = m.metrics
+    return (f"HIL {m.hil.mode} on {m.hil.bus}: {m.n_steps} cycles at {m.run.rate_hz:g} Hz, "
+            f"{m.deadline_misses} deadline misses{_attribution_text(m)}\n"
+            f"turnaround us p50 {t.p50:.0f} p99 {t.p99:.0f} p99.9 {t.p99_9:.0f} "
+            f"max {t.max:.0f}\n"
+            f"second half: max |e| {100 * e.max_abs_error_m:.3f} cm, "
+            f"rms {100 * e.rms_error_m:.3f} cm\n"
+            + format_faults(m.faults))
+
+
+def _attribution_text(m: HilSummary) -> str:
+    a = m.miss_attribution
+    if not a.available:
+        return ""
+    st = m.platform_stalls
+    return (f" ({len(a.loop)} by the loop, {len(a.platform)} in platform stalls: "
+            f"{st.intervals} stalls, max {st.ms_max:.1f} ms)")
+
+
+def format_faults(faults: FaultsInfo) -> str:
+    """One line per latched fault of either node, or 'no faults'."""
+    lines = [f"controller FAULT at tick {ev.tick}: {ev.fault}: {ev.reason}"
+             for ev in faults.controller]
+    if faults.drive is not None:
+        lines.append(f"drive SAFE_STOP at tick {faults.drive.tick}: {faults.drive.reason}")
+    return "\n".join(lines) if lines else "no faults"
+
+
+def cmd_hil(args: argparse.Namespace) -> int:
+    cfg = config_from_args(args)
+    try:
+        result = run_hil(cfg, args.out, notice=lambda s: print(s, file=sys.stderr))
+    except (HilError, TransportError) as exc:
+        raise CliError(str(exc)) from None
+    if cfg.plot:
+        title = scenario_title(result.summary.run) + f" (HIL {cfg.mode})"
+        plot_trace(result.trace, result.out / "trace.png", title)
+    if args.json:
+        print(json_text(result.summary, indent=None))
+    else:
+        print(format_hil(result.summary))
+        print(f"wrote {result.out}/: {LOG_FILE}, timing.csv, trace.csv, summary.json"
+              + (", trace.png" if cfg.plot else ""))
+    return 0
+
+
+def add_subparser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("hil", help="HIL run: plant emulator and controller as CAN nodes",
+                       description="Run one task with the drive emulator and the controller "
+                                   "as separate processes on a CAN bus.")
+    add_hil_arguments(p)
+    p.set_defaults(func=cmd_hil)
+
+
+def main_hil(argv: Sequence[str] | None = None) -> int:
+    """``friction-hil hil`` without the top-level parser; returns the exit code."""
+    p = argparse.ArgumentParser(prog=f"{PROG} hil")
+    add_hil_arguments(p)
+    try:
+        args = p.parse_args(argv)
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else 2
+    try:
+        return cmd_hil(args)
+    except CliError as exc:
+        print(f"{PROG} hil: error: {exc}", file=sys.stderr)
+        return 2

@@ -1,0 +1,61 @@
+"""A carriage-return progress bar on stderr for long runs (quiet when not a terminal)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from typing import TextIO
+
+
+class ProgressBar:
+    """Carriage-return progress bar for `run_closed_loop(progress=...)`.
+
+    Short runs stay quiet: drawing starts once `delay` seconds have passed and the run is
+    projected to take at least `min_total` seconds (or has already). Redraws at most every
+    `interval` seconds and ends the line on completion if anything was drawn.
+    """
+
+    def __init__(self, stream: TextIO, label: str = "", delay: float = 0.5,
+                 min_total: float = 2.0, width: int = 30, interval: float = 0.1) -> None:
+        self.stream, self.label, self.width = stream, label, width
+        self.delay, self.min_total, self.interval = delay, min_total, interval
+        self.start = time.monotonic()
+        self.last = -math.inf
+        self.drawn = False
+
+    def _worth_showing(self, frac: float, elapsed: float) -> bool:
+        if frac >= 1.0 or elapsed < self.delay:
+            return False
+        projected = elapsed / frac if frac > 0 else math.inf
+        return max(projected, elapsed) >= self.min_total
+
+    def __call__(self, frac: float) -> None:
+        now = time.monotonic()
+        elapsed = now - self.start
+        if not self.drawn and not self._worth_showing(frac, elapsed):
+            return
+        if frac < 1.0 and now - self.last < self.interval:
+            return
+        self.last = now
+        frac = min(max(frac, 0.0), 1.0)
+        filled = round(self.width * frac)
+        bar = "#" * filled + "." * (self.width - filled)
+        eta = f"ETA {elapsed * (1 - frac) / frac:5.1f} s" if frac > 0 else "ETA   ?"
+        if frac >= 1.0:
+            eta = f"done in {elapsed:.1f} s"
+        self.stream.write(f"\r{self.label}[{bar}] {100 * frac:3.0f}%  {eta}  ")
+        self.drawn = True
+        if frac >= 1.0:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def progress_for(args: argparse.Namespace, label: str) -> ProgressBar | None:
+    """Bar per ``--progress`` / ``--no-progress``; by default on a TTY, for runs > ~2 s."""
+    if args.progress is False or (args.progress is None and not sys.stderr.isatty()):
+        return None
+    if args.progress:
+        return ProgressBar(sys.stderr, label, delay=0.0, min_total=0.0)
+    return ProgressBar(sys.stderr, label)

@@ -1,0 +1,48 @@
+"""``friction-hil sweep``: the adaptive compensator over adaptation gain x p.e. amplitude."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from controller.cli.args import check_out_dir, float_list
+from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from controller.analysis.sweep import run_sweep, write_sweep
+
+    args.controller = "adaptive"
+    scenario = scenario_from_args(args)
+    check_out_dir(args.out)
+    start = time.perf_counter()
+    rows = run_sweep(scenario, args.gamma, args.pe_amplitude, args.pe_hz, args.workers)
+    wall = time.perf_counter() - start
+    table, image = write_sweep(rows, args.gamma, args.pe_amplitude, Path(args.out),
+                               f"adaptive, task {scenario.task}, p.e. at {args.pe_hz:g} Hz, "
+                               f"{scenario.duration:g} s")
+    print(f"{'gamma':>8} {'pe cm':>6} {'max e cm':>9} {'rms cm':>7} {'stick':>6} {'drift':>7}")
+    for r in rows:
+        print(f"{r['gamma']:8g} {100 * r['pe_amplitude_m']:6g} "
+              f"{100 * r['max_abs_error_m']:9.3f} {100 * r['rms_error_m']:7.3f} "
+              f"{r['stick_fraction']:6.3f} {r['estimate_drift']:7.4f}")
+    print(f"{len(rows)} scenarios in {wall:.1f} s ({len(rows) / wall:.2f} /s); "
+          f"wrote {table}, {image}")
+    return 0
+
+
+def add_subparser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sweep", help="adaptive compensator over gamma x p.e. amplitude",
+                       description="Grid of the adaptive compensator over adaptation gain "
+                                   "and p.e. amplitude, in parallel; writes sweep.csv and a "
+                                   "heat map sweep.png of tracking error and estimate drift.")
+    add_scenario_arguments(p)
+    p.add_argument("--gamma", type=float_list, default=[1.0, 10.0, 100.0],
+                   help="comma-separated adaptation gains (default 1,10,100)")
+    p.add_argument("--pe-amplitude", type=float_list, default=[0.0, 0.005, 0.01, 0.02],
+                   help="comma-separated p.e. amplitudes [m], 0 = none")
+    p.add_argument("--pe-hz", type=float, default=2.0, help="p.e. frequency [Hz]")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
+    p.add_argument("--out", default="out/sweep", metavar="DIR")
+    p.set_defaults(func=cmd_sweep)

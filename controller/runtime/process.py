@@ -1,0 +1,114 @@
+"""What both HIL node processes (drive emulator, controller) do around their loop:
+process tuning (timer slack, CPU affinity, SCHED_FIFO, death with the parent), signals
+(SIGTERM/SIGINT stop, SIGUSR1 re-arm), the ready file, and writing records and summary
+however the loop ended. Standard library only."""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import logging
+import os
+import signal
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, Protocol
+
+from controller.runtime.records import atomic_write_text, write_csv, write_json
+
+log = logging.getLogger(__name__)
+
+PR_SET_TIMERSLACK = 29
+PR_SET_PDEATHSIG = 1
+
+
+def _prctl(option: int, arg: int) -> bool:
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        return libc.prctl(option, ctypes.c_ulong(arg), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def set_timer_slack(ns: int = 1) -> bool:
+    """Shrink this thread's timer slack (Linux default 50 us) so sleeps end on time."""
+    return _prctl(PR_SET_TIMERSLACK, ns)
+
+
+def die_with_parent(signum: int) -> bool:
+    """Ask the kernel to send `signum` to this process when its parent exits (Linux)."""
+    return _prctl(PR_SET_PDEATHSIG, signum)
+
+
+
+
+class Stop(Exception):
+    """Raised by the SIGTERM / SIGINT handler to end the loop (records still written)."""
+
+
+class Closable(Protocol):
+    def shutdown(self) -> None: ...
+
+
+class NodeLoop(Protocol):
+    def warm_up(self) -> None: ...
+    def run(self) -> None: ...
+    def write(self, record: Path | None, summary: Path | None) -> None: ...
+
+
+def write_outputs(record: Path | None, columns: Sequence[str], rows: Sequence[Sequence[Any]],
+                  summary: Path | None, summary_data: dict[str, object], rx: Any,
+                  logger: logging.Logger) -> None:
+    """A node's per-cycle record (CSV), its JSON summary, and its receive statistics logged
+    on the node's logger (`rx` is the node's `receiver.Receiver`)."""
+    if record is not None:
+        write_csv(record, columns, rows)
+    if summary is not None:
+        write_json(summary, summary_data)
+    for line in rx.summary_lines():
+        logger.info("%s", line)
+
+
+def tune_process(cpu: Sequence[int] | None = None, rt_priority: int = 0) -> None:
+    """Best effort: timer slack 1 ns, CPU affinity, SCHED_FIFO priority."""
+    set_timer_slack(1)
+    if cpu:
+        try:
+            os.sched_setaffinity(0, set(cpu))
+        except OSError as exc:
+            log.warning("cannot set CPU affinity %s: %s", cpu, exc)
+    if rt_priority:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+        except OSError as exc:
+            log.warning("cannot set SCHED_FIFO %d: %s", rt_priority, exc)
+
+
+def install_signal_handlers(on_rearm: Callable[[], None]) -> None:
+    """SIGTERM / SIGINT raise `Stop` once (then are ignored); SIGUSR1 calls `on_rearm`."""
+
+    def stop(signum: int, _frame: object) -> None:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        raise Stop(signum)
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGUSR1, lambda _signum, _frame: on_rearm())
+
+
+def run_node(node: NodeLoop, bus: Closable, on_rearm: Callable[[], None],
+             ready: Path | None, record: Path | None, summary: Path | None,
+             cpu: Sequence[int] | None = None, rt_priority: int = 0) -> int:
+    """Tune, install signals, warm up, announce readiness, run; always write and close."""
+    tune_process(cpu, rt_priority)
+    install_signal_handlers(on_rearm)
+    node.warm_up()
+    try:
+        if ready:
+            atomic_write_text(ready, "ready\n")
+        node.run()
+    finally:
+        node.write(record, summary)
+        bus.shutdown()
+    return 0

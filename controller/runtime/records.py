@@ -1,0 +1,190 @@
+"""The one writer (and reader) of every record and summary file: CSV tables and strict JSON.
+
+Every file is written to a temporary name beside its target and renamed over it, so a
+reader sees the old file or the complete new one, never a partial one. CSV: a header row,
+then one row per record, ``\\n`` line ends; floats as ``repr`` (reading them back is
+exact) unless a `float_format` is given (the trace's ``%.10g``). JSON: strict (RFC 8259):
+a non-finite float becomes ``null``, and the reason is recorded beside it under
+``"<key>_null_reason"``; dataclasses are written field by field.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import os
+import tempfile
+import types
+import typing
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+FloatFormat = Callable[[float], str]
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
+    """Write `text` to `path` through a temporary file in the same folder and a rename."""
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return target
+
+
+def _cell(value: object, float_format: FloatFormat | None) -> object:
+    if isinstance(value, float):  # numpy's float64 too: written as the Python float
+        return float_format(float(value)) if float_format is not None else repr(float(value))
+    if hasattr(value, "item") and callable(value.item):  # other numpy scalars
+        return value.item()
+    return value
+
+
+def csv_text(columns: Sequence[str], rows: Iterable[Sequence[object]],
+             float_format: FloatFormat | None = None) -> str:
+    """The CSV text of a table (header + rows)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    for row in rows:
+        w.writerow([_cell(v, float_format) for v in row])
+    return buf.getvalue()
+
+
+def write_csv(path: str | os.PathLike[str], columns: Sequence[str],
+              rows: Iterable[Sequence[object]], float_format: FloatFormat | None = None
+              ) -> Path:
+    """A CSV table with a header row, written atomically."""
+    return atomic_write_text(path, csv_text(columns, rows, float_format))
+
+
+def read_csv(path: str | os.PathLike[str]) -> tuple[list[str], list[list[str]]]:
+    """(header, rows as strings) of a CSV table; ValueError on a ragged or empty file."""
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    if not rows:
+        raise ValueError(f"{path}: empty table (no header)")
+    header, body = rows[0], rows[1:]
+    for i, row in enumerate(body, start=2):
+        if len(row) != len(header):
+            raise ValueError(f"{path}: line {i} has {len(row)} fields, the header "
+                             f"{len(header)} (a cut or corrupted file)")
+    return header, body
+
+
+def read_float_columns(path: str | os.PathLike[str]) -> dict[str, list[float]]:
+    """Columns of a numeric CSV table as floats (bit-exact for ``repr``-written floats)."""
+    header, body = read_csv(path)
+    cols: list[list[float]] = [[] for _ in header]
+    for i, row in enumerate(body, start=2):
+        for j, cell in enumerate(row):
+            try:
+                cols[j].append(float(cell))
+            except ValueError:
+                raise ValueError(f"{path}: line {i}, column {header[j]!r}: "
+                                 f"{cell!r} is not a number") from None
+    return dict(zip(header, cols, strict=True))
+
+
+# --------------------------------------------------------------------------- JSON
+
+
+def _null_reason(value: float) -> str:
+    return "NaN (not measured or undefined)" if math.isnan(value) else \
+        f"{'+' if value > 0 else '-'}infinity (unbounded)"
+
+
+def jsonable(obj: Any) -> Any:
+    """A JSON-ready copy: dataclasses and mappings to dicts, tuples to lists, non-finite
+    floats to None with a ``<key>_null_reason`` entry beside them in their dict. An object
+with a ``to_json()`` method is written as what that returns."""
+    if hasattr(obj, "to_json") and not isinstance(obj, type):
+        return jsonable(obj.to_json())
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        obj = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+    if isinstance(obj, Mapping):
+        out: dict[str, Any] = {}
+        for key, value in obj.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                out[str(key)] = None
+                out[f"{key}_null_reason"] = _null_reason(value)
+            else:
+                out[str(key)] = jsonable(value)
+        return out
+    if isinstance(obj, list | tuple):
+        return [None if isinstance(v, float) and not math.isfinite(v) else jsonable(v)
+                for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if hasattr(obj, "item") and callable(obj.item):  # numpy scalars
+        return jsonable(obj.item())
+    return obj
+
+
+def json_text(obj: Any, indent: int | None = 2) -> str:
+    """Strict JSON of `obj` (see `jsonable`)."""
+    return json.dumps(jsonable(obj), indent=indent, allow_nan=False)
+
+
+def write_json(path: str | os.PathLike[str], obj: Any) -> Path:
+    """Strict JSON, indented, with a final newline, written atomically."""
+    return atomic_write_text(path, json_text(obj) + "\n")
+
+
+def read_json(path: str | os.PathLike[str]) -> Any:
+    """A JSON file, parsed strictly (NaN / Infinity tokens are an error)."""
+
+    def reject(token: str) -> float:
+        raise ValueError(f"{path}: non-standard JSON token {token}")
+
+    with open(path) as fh:
+        return json.load(fh, parse_constant=reject)
+
+
+def from_jsonable(tp: Any, data: Any) -> Any:
+    """Rebuild a value of type `tp` (dataclass, list / tuple / dict of them, optional,
+    scalar) from what `jsonable` wrote: unknown keys (e.g. ``*_null_reason``) are
+    ignored, null in a float field is NaN. Raises ValueError on a mismatch."""
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if data is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        if len(inner) == 1:
+            return from_jsonable(inner[0], data)
+        return data
+    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+        if not isinstance(data, Mapping):
+            raise ValueError(f"{tp.__name__}: expected an object, got {data!r}")
+        hints = typing.get_type_hints(tp)
+        kwargs = {f.name: from_jsonable(hints[f.name], data[f.name])
+                  for f in dataclasses.fields(tp) if f.init and f.name in data}
+        try:
+            return tp(**kwargs)
+        except TypeError as exc:
+            raise ValueError(f"{tp.__name__}: {exc}") from None
+    if origin in (list, tuple) and isinstance(data, list):
+        item = args[0] if args else Any
+        values = [from_jsonable(item, v) for v in data]
+        return values if origin is list else tuple(values)
+    if origin is dict and isinstance(data, Mapping):
+        item = args[1] if len(args) == 2 else Any
+        return {k: from_jsonable(item, v) for k, v in data.items()}
+    if tp is float:
+        return math.nan if data is None else float(data)
+    if tp is int and isinstance(data, bool):
+        raise ValueError(f"expected an int, got {data!r}")
+    if tp in (int, str, bool) and not isinstance(data, tp):
+        raise ValueError(f"expected {tp.__name__}, got {data!r}")
+    return data

@@ -1,0 +1,129 @@
+"""Cycle timing: an absolute tick schedule, wake-up helpers and latency statistics.
+
+All instants are ``time.perf_counter_ns()`` (CLOCK_MONOTONIC on Linux), so they compare
+across the HIL processes of one machine. Kernel receive timestamps of python-can messages
+are CLOCK_REALTIME seconds; `ClockMap` converts them to the monotonic scale. Standard
+library only (as the whole runtime layer).
+
+The schedule is absolute: tick k is due at ``t0 + k * period`` whatever happened before,
+so a late cycle never shifts the later ones (no drift). A waiting loop sleeps in the
+caller's receive call until ``spin`` before the deadline, then polls until it passes
+(`wait_until`); wake-up lateness (actual wake minus deadline) and compute time (work
+after the wake) are recorded separately.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+now_ns = time.perf_counter_ns
+
+@dataclass(frozen=True)
+class Schedule:
+    """Absolute tick schedule: tick k is due at ``t0_ns + k * period_ns``."""
+
+    t0_ns: int
+    period_ns: int
+
+    @classmethod
+    def starting_now(cls, rate_hz: float, lead_ns: int = 0) -> Schedule:
+        """Tick 0 due `lead_ns` from now."""
+        return cls(now_ns() + lead_ns, round(1e9 / rate_hz))
+
+    def due(self, k: int) -> int:
+        return self.t0_ns + k * self.period_ns
+
+
+def wait_until(deadline_ns: int, spin_ns: int, poll: Callable[[float], object]) -> int:
+    """Block in ``poll(timeout_s)`` until `spin_ns` before the deadline, then call
+    ``poll(0.0)`` until it has passed; returns the wake-up instant (>= deadline).
+
+    `poll` is the caller's receive-and-handle step: frames that arrive while waiting are
+    processed at once, so the wait doubles as the receive loop.
+    """
+    while True:
+        t = now_ns()
+        left = deadline_ns - t
+        if left <= 0:
+            return t
+        poll((left - spin_ns) / 1e9 if left > spin_ns else 0.0)
+
+
+class ClockMap:
+    """Maps CLOCK_REALTIME seconds (kernel rx timestamps) to perf_counter_ns."""
+
+    def __init__(self, samples: int = 20) -> None:
+        best = None
+        for _ in range(samples):
+            a = now_ns()
+            wall = time.time_ns()
+            b = now_ns()
+            if best is None or b - a < best[0]:
+                best = (b - a, wall - (a + b) // 2)
+        assert best is not None
+        self.offset_ns = best[1]
+
+    def to_mono_ns(self, wall_s: float) -> int:
+        return round(wall_s * 1e9) - self.offset_ns
+
+
+@dataclass(frozen=True)
+class LatencyStats:
+    """Percentiles of a latency sample, in microseconds (NaN for an empty sample)."""
+
+    n: int
+    p50: float
+    p99: float
+    p99_9: float
+    max: float
+    mean: float
+
+
+def percentile(sorted_values: Sequence[float], q: float) -> float:
+    """The q-th percentile (0..100) of sorted values, linearly interpolated between the
+    closest ranks (numpy's default 'linear' method)."""
+    n = len(sorted_values)
+    h = (n - 1) * q / 100.0
+    lo = math.floor(h)
+    hi = min(lo + 1, n - 1)
+    a, b = sorted_values[lo], sorted_values[hi]
+    return a + (h - lo) * (b - a)
+
+
+def latency_stats(values_ns: Iterable[float]) -> LatencyStats:
+    """p50 / p99 / p99.9 / max / mean of nanosecond values (NaN ignored), in us."""
+    a = sorted(float(v) for v in values_ns if math.isfinite(v))
+    if not a:
+        nan = math.nan
+        return LatencyStats(0, nan, nan, nan, nan, nan)
+    p50, p99, p999 = (percentile(a, q) for q in (50.0, 99.0, 99.9))
+    return LatencyStats(len(a), p50 / 1e3, p99 / 1e3, p999 / 1e3, a[-1] / 1e3,
+                        math.fsum(a) / len(a) / 1e3)
+
+
+@contextmanager
+def gc_paused() -> Iterator[None]:
+    """No cyclic garbage collection inside (its pauses cost milliseconds); the objects
+    alive at entry are frozen out of later collections. Collected again at exit."""
+    gc.collect()
+    gc.freeze()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+        gc.unfreeze()
+
+
+def busy_wait(ns: int) -> None:
+    """Spin on the CPU for `ns` (an injected compute overrun: it keeps the CPU busy)."""
+    end = now_ns() + ns
+    while now_ns() < end:
+        pass

@@ -1,0 +1,82 @@
+"""The offline bench (controller.bench.closed_loop): timing model, trace columns, the CAN
+wire model (quantised feedback and force, held commands), trace.csv."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controller.bench.closed_loop import (
+    TRACE_COLUMNS,
+    WIRE_COLUMNS,
+    WireModel,
+    run_closed_loop,
+    write_trace_csv,
+)
+from controller.bus import dbc, frames
+from controller.law.pid import PID
+from controller.law.reference import Reference, task
+from controller.runtime.records import read_float_columns
+from plant_emulator.stepper import Plant
+
+
+def _bitwise(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and bool(np.all(a.view(np.int64) == b.view(np.int64)))
+
+
+def test_trace_has_one_row_per_tick_on_the_grid() -> None:
+    tr = run_closed_loop(PID(dt=2e-3), Plant(), Reference(task("step")), 0.5)
+    assert tuple(tr.names[:len(TRACE_COLUMNS)]) == TRACE_COLUMNS
+    assert len(tr["t"]) == 250 and tr["t"][1] == 2e-3 and tr["t"][-1] == 249 * 2e-3
+    assert {"integral", "u_linear"} <= set(tr.names)  # the controller's telemetry
+    with pytest.raises(ValueError, match="shorter than one period"):
+        run_closed_loop(PID(dt=1e-3), Plant(), Reference(task("step")), 1e-4)
+
+
+@pytest.mark.parametrize("value", [0.0, 1e-7, -0.3, 1.23456789, 3.999999, -4.2, 5.0])
+def test_wire_model_is_the_codec_round_trip(value: float) -> None:
+    wire = WireModel.can()
+    fb = frames.decode(*frames.encode_feedback(frames.Feedback(value, -value, 3),
+                                               saturate=True), 8)
+    assert isinstance(fb, frames.Feedback)
+    assert wire.feedback(value, -value) == (fb.position, fb.velocity)
+    cmd = frames.decode(*frames.encode_force_command(frames.ForceCommand(100 * value, 3, 1),
+                                                     saturate=True), 8)
+    assert isinstance(cmd, frames.ForceCommand)
+    assert wire.force(100 * value) == cmd.force
+
+
+def test_an_ideal_wire_changes_nothing_and_adds_the_wire_columns() -> None:
+    ref = Reference(task("step"))
+    plain = run_closed_loop(PID(dt=1e-3), Plant(), ref, 0.5)
+    ideal = run_closed_loop(PID(dt=1e-3), Plant(), ref, 0.5,
+                            wire=WireModel(lambda x, v: (x, v), lambda u: u))
+    assert not set(WIRE_COLUMNS) & set(plain.names)
+    for name in plain.names:
+        assert _bitwise(plain[name], ideal[name]), name
+    assert _bitwise(ideal["u_applied"], ideal["u"])
+
+
+def test_held_commands_replay_what_the_drive_applied() -> None:
+    ref = Reference(task("step"))
+    off = run_closed_loop(PID(dt=1e-3), Plant(), ref, 0.5, wire=WireModel.can([-1] * 500))
+    assert np.all(off["u_applied"] == 0.0) and math.isclose(off["x"][-1], 0.0, abs_tol=1e-6)
+    late = run_closed_loop(PID(dt=1e-3), Plant(), ref, 0.1,
+                           wire=WireModel.can([max(k - 1, -1) for k in range(100)]))
+    wire = WireModel.can()
+    assert late["u_applied"][0] == 0.0 and late["u_applied"][5] == wire.force(late["u"][4])
+    with pytest.raises(ValueError, match="future tick"):
+        run_closed_loop(PID(dt=1e-3), Plant(), ref, 0.01,
+                        wire=WireModel.can([k + 1 for k in range(10)]))
+
+
+def test_trace_csv_keeps_ten_significant_digits(tmp_path) -> None:
+    tr = run_closed_loop(PID(dt=1e-3), Plant(), Reference(task("ramp")), 0.2)
+    path = write_trace_csv(tmp_path / "trace.csv", tr)
+    back = read_float_columns(path)
+    assert list(back) == tr.names
+    for name in tr.names:
+        assert np.allclose(back[name], tr[name], rtol=1e-9, atol=0.0), name
+    assert dbc.signal_format("FEEDBACK", "Position").frac_bits == 21

@@ -1,0 +1,76 @@
+"""Cycle timing (controller.runtime.timing): absolute schedule, waiting, clock mapping,
+latency statistics (the numpy-free percentiles equal numpy's)."""
+
+from __future__ import annotations
+
+import gc
+import math
+import time
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from controller.runtime.timing import (
+    ClockMap,
+    Schedule,
+    busy_wait,
+    gc_paused,
+    latency_stats,
+    now_ns,
+    percentile,
+    wait_until,
+)
+
+
+def test_schedule_is_absolute() -> None:
+    s = Schedule(1_000, 4_000_000)
+    assert [s.due(k) for k in range(3)] == [1_000, 4_001_000, 8_001_000]
+    assert Schedule.starting_now(250.0).period_ns == 4_000_000
+
+
+def test_wait_until_polls_until_the_deadline_and_never_returns_early() -> None:
+    timeouts: list[float] = []
+
+    def poll(timeout: float) -> None:
+        timeouts.append(timeout)
+        time.sleep(timeout)
+
+    deadline = now_ns() + 20_000_000
+    woke = wait_until(deadline, 2_000_000, poll)
+    assert woke >= deadline
+    assert timeouts[0] > 0.0 and 0.0 in timeouts  # slept, then spun (poll(0))
+
+
+def test_clock_map_maps_wall_time_to_the_monotonic_scale() -> None:
+    cm = ClockMap()
+    mono = cm.to_mono_ns(time.time())
+    assert abs(mono - now_ns()) < 5_000_000
+
+
+@given(st.lists(st.floats(0, 1e9, allow_nan=False), min_size=1, max_size=200),
+       st.sampled_from([0.0, 50.0, 99.0, 99.9, 100.0]))
+def test_percentile_equals_numpy_linear(values: list[float], q: float) -> None:
+    got = percentile(sorted(values), q)
+    want = float(np.percentile(values, q))
+    assert math.isclose(got, want, rel_tol=1e-12, abs_tol=1e-9)
+
+
+def test_latency_stats_in_us_ignoring_nan_and_empty() -> None:
+    st_ = latency_stats([1000.0, 2000.0, math.nan, 3000.0])
+    assert (st_.n, st_.p50, st_.max, st_.mean) == (3, 2.0, 3.0, 2.0)
+    empty = latency_stats([])
+    assert empty.n == 0 and math.isnan(empty.p99)
+
+
+def test_busy_wait_holds_the_cpu_at_least_that_long() -> None:
+    t = now_ns()
+    busy_wait(2_000_000)
+    assert now_ns() - t >= 2_000_000
+
+
+def test_gc_paused_disables_and_restores_collection() -> None:
+    assert gc.isenabled()
+    with gc_paused():
+        assert not gc.isenabled()
+    assert gc.isenabled()
