@@ -1,20 +1,31 @@
 """The controller as a CAN node: event-driven on FEEDBACK.
 
-For each valid FEEDBACK(k) (tick unwrapped from its 8-bit counter, starting from the
-first one seen) the node computes the step at t = k dt against the reference and sends
-FORCE_CMD echoing k; CTRL_TELEMETRY pages and CTRL_STATUS follow on the phases of the
+For each valid FEEDBACK(k) the node computes the step at t = k dt against the reference and
+sends FORCE_CMD echoing k; CTRL_TELEMETRY pages and CTRL_STATUS follow on the phases of the
 DBC's schedule (`controller.bus.schedule`: snapshot latched at k % 10 == 0, pages at
 1..4, status at 5). Per cycle it records turnaround (FEEDBACK returned by recv -> FORCE_CMD
 sent) and compute time (recv -> just before send), both `time.perf_counter_ns`.
 
-Faults (`LATCHED`): no valid FEEDBACK for `stale_cycles` periods (or `stale_timeout` s),
-whether it stopped or arrives invalid (rejected frames do not count), or a hard limit
-(|u| > force limit, x outside [x_min, x_max], |v| > v_max): the node logs the reason,
-commands zero force on every later cycle, sets mode FAULT and the fault flag in
-CTRL_STATUS (sent at once, then every 10 ticks, or every 10 periods while no feedback
-comes). It stays latched until a
-re-arm request: SIGUSR1 (``kill -USR1 <pid>``), which resets the control law, the
-counter checks and the stale timer; a cause still present latches again.
+The tick. FEEDBACK carries the drive's tick k modulo 256. A frame whose tick is not ahead
+of the newest one (repeated, or 128..255 behind: late, reordered or replayed) is rejected
+and counted by the receiver (`controller.bus.counters`), never unwrapped forward; a newer
+one advances the tick by its distance, so the controller's tick is the drive's. After a
+silence of 128 periods or more (wall clock, real time only) the distance is ambiguous: the
+tick is re-established as the one nearest to what the wall clock says the drive is at.
+
+Faults (latched): no valid FEEDBACK for `stale_cycles` periods (or `stale_timeout` s),
+whether it stopped or arrives invalid (rejected frames do not count), a hard limit
+(|u| > force limit, x outside [x_min, x_max], |v| > v_max), or the drive reporting
+SAFE_STOP or FAULT in DRIVE_STATUS (PEER_FAULT): the node logs the reason, commands zero
+force on every later cycle without stepping the law (integrator and estimates frozen),
+sets mode FAULT and the fault flag in CTRL_STATUS (sent at once, then every 10 ticks, or
+every 10 periods while no feedback comes). It stays latched until a re-arm request:
+SIGUSR1 (``kill -USR1 <pid>``), which starts the law afresh (integral 0, estimates at
+theta0) and the stale timer; a cause still present latches again.
+
+On exit (the last tick, SIGTERM / SIGINT, idle, an exception) the node sends a zero-force
+FORCE_CMD for the next tick and CTRL_STATUS SAFE_STOP before it closes the bus, and its
+per-cycle record is streamed to disk (at least every second) all along.
 """
 
 from __future__ import annotations
@@ -27,14 +38,15 @@ from pathlib import Path
 
 import can
 
-from controller.bus import frames, schedule
-from controller.bus.counters import TICK_MODULUS, unwrap_tick
+from controller.bus import dbc, frames, schedule
+from controller.bus.counters import TICK_MODULUS, Continuity, unwrap_tick
 from controller.bus.receiver import Receiver
-from controller.bus.report import NodeSummary, cpu_times
+from controller.bus.report import NodeSummary
 from controller.fixed.registry import ControlSpec, build_controller
 from controller.law.base import Controller
 from controller.law.reference import reference_for
-from controller.runtime.process import Stop, write_outputs
+from controller.runtime.process import Stop, cpu_times
+from controller.runtime.records import RecordStream, write_json
 from controller.runtime.timing import (
     ClockMap,
     LatencyStats,
@@ -51,6 +63,12 @@ BASE_COLUMNS = ("tick", "t", "x_meas", "v_meas", "xd", "vd", "xd_nom", "u", "u_s
 TELEMETRY_KEYS = {frames.TelemetryItem.B_HAT: "b_hat", frames.TelemetryItem.ALPHA0_HAT:
                   "alpha0_hat", frames.TelemetryItem.ALPHA1_HAT: "alpha1_hat",
                   frames.TelemetryItem.F_HAT: "f_hat"}
+#: A silence this long (in periods) makes the 8-bit tick ambiguous (half its modulus).
+RESYNC_PERIODS = TICK_MODULUS // 2
+_WIRE_FORCE = dbc.signal_format("FORCE_CMD", "Force")
+_WIRE_X = dbc.signal_format("FEEDBACK", "Position")
+_WIRE_V = dbc.signal_format("FEEDBACK", "Velocity")
+EXIT_OK, EXIT_FAULTED = 0, 1
 
 
 @dataclass(frozen=True)
@@ -79,23 +97,42 @@ class ControllerSummary(NodeSummary):
 
 @dataclass(frozen=True)
 class Limits:
-    """Hard limits; exceeding one latches a fault with zero force."""
+    """The node's hard limits; exceeding one latches a fault with zero force.
+
+    force: |u| above it latches LIMIT_FORCE (the law itself saturates at
+    controller.force_limit; whichever is lower bounds the command). Every limit must lie
+    inside the wire's range (FEEDBACK carries +-4 m and +-4 m/s, FORCE_CMD +-32768 N): a
+    limit at or beyond it could never trip, since the senders saturate.
+    """
 
     force: float = 100.0  # N
     x_min: float = -3.0  # m
     x_max: float = 3.0  # m
-    v_max: float = 2.0  # m/s
+    v_max: float = 3.0  # m/s
 
     def __post_init__(self) -> None:
-        if not (self.force > 0 and self.v_max > 0 and self.x_min < self.x_max):
-            raise ValueError(f"bad limits {self}")
+        checks = (
+            ("force limit", self.force, 0.0, _WIRE_FORCE.maximum, "N", "FORCE_CMD.Force"),
+            ("x_max", self.x_max, _WIRE_X.minimum, _WIRE_X.maximum, "m", "FEEDBACK.Position"),
+            ("x_min", self.x_min, _WIRE_X.minimum, _WIRE_X.maximum, "m", "FEEDBACK.Position"),
+            ("v_max", self.v_max, 0.0, _WIRE_V.maximum, "m/s", "FEEDBACK.Velocity"),
+        )
+        for name, value, lo, hi, unit, signal in checks:
+            if not (math.isfinite(value) and lo < value < hi):
+                raise ValueError(f"{name} {value!r} {unit} must be finite and inside "
+                                 f"({lo:g}, {hi:g}) {unit}, the range {signal} carries "
+                                 "(a limit at or beyond it can never trip)")
+        if not self.x_min < self.x_max:
+            raise ValueError(f"x_min {self.x_min!r} m must be below x_max {self.x_max!r} m")
 
 
 @dataclass(frozen=True)
 class NodeConfig:
     """The control law (task, controller, rate, p.e., parameters, arithmetic) and the
     node's supervision settings. `ticks`: stop after answering tick ticks - 1 (None: run
-    until stopped); `idle_exit`: stop after that many seconds without any frame."""
+    until stopped); `idle_exit`: stop after that many seconds without any frame;
+    `wall_clock_ticks`: the drive's tick advances with the wall clock (real time; False
+    in lockstep, where the drive waits for every answer)."""
 
     spec: ControlSpec
     ticks: int | None = None
@@ -104,6 +141,23 @@ class NodeConfig:
     limits: Limits = field(default_factory=Limits)
     idle_exit: float | None = None
     overruns: dict[int, int] = field(default_factory=dict)  # tick -> busy-wait us (tests)
+    wall_clock_ticks: bool = True
+
+    def __post_init__(self) -> None:
+        if self.spec.rate_hz > schedule.MAX_LOOP_RATE_HZ:
+            raise ValueError(f"rate {self.spec.rate_hz:g} Hz is above "
+                             f"{schedule.MAX_LOOP_RATE_HZ:g} Hz, what the node loops and the "
+                             "bus can carry (controller.bus.schedule)")
+        if self.ticks is not None and self.ticks < 1:
+            raise ValueError(f"ticks must be >= 1, got {self.ticks!r}")
+        if not 1 <= self.stale_cycles < RESYNC_PERIODS:
+            raise ValueError(f"stale cycles must be in 1..{RESYNC_PERIODS - 1} (beyond, the "
+                             f"8-bit tick is ambiguous), got {self.stale_cycles!r}")
+        for name in ("stale_timeout", "idle_exit"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name.replace('_', ' ')} must be a finite number > 0 s, "
+                                 f"got {value!r}")
 
     @property
     def dt(self) -> float:
@@ -161,8 +215,9 @@ class ControllerNode:
         self.latched: frames.Fault = frames.Fault(0)
         self.fault_events: list[FaultEvent] = []
         self.flags = frames.Fault(0)
-        self.tick: int | None = None  # newest valid feedback tick (unwrapped)
+        self.tick: int | None = None  # newest valid feedback tick (the drive's tick)
         self.last_valid_ns: int | None = None
+        self.expected_tick: int | None = None  # after a long silence: the wall clock's tick
         self.invalid_streak = 0  # rejected FEEDBACK frames since the last valid one
         self.last_invalid: str | None = None
         self.alive = {"FORCE_CMD": 0, "CTRL_STATUS": 0, "CTRL_TELEMETRY": 0}
@@ -173,11 +228,13 @@ class ControllerNode:
         self.behind = 0
         self.rows: list[tuple[object, ...]] = []
         self.columns = (*BASE_COLUMNS, *self.law.telemetry_keys)
+        self.record: RecordStream | None = None
         self.drive_mode: frames.Mode | None = None
         self.t_start = time.monotonic()
         self.loop_s = 0.0
         self.stopped_early = False
         self.done = False
+        self.ever_faulted = False
 
     def warm_up(self) -> None:
         """Run every per-cycle code path once off the bus, so cycle 0 is not slower."""
@@ -193,6 +250,11 @@ class ControllerNode:
                                                           0), saturate=True)
         frames.encode_status(frames.Status("CONTROLLER", self.mode, frames.Fault(0), 0, 0))
         self.clock.to_mono_ns(time.time())
+
+    def open_record(self, path: Path | None) -> None:
+        """Stream the per-cycle record to `path` during the run."""
+        if path is not None:
+            self.record = RecordStream(path, self.columns)
 
     # ---------------------------------------------------------------- sending
 
@@ -214,7 +276,7 @@ class ControllerNode:
         self._send(frames.encode_status(status), "CTRL_STATUS")
 
     def _send_periodic(self, tick: int) -> None:
-        """Telemetry pages and CTRL_STATUS on their hil_schedule phases."""
+        """Telemetry pages and CTRL_STATUS on their schedule phases."""
         if tick % schedule.TELEMETRY_PERIOD == 0:
             tele = {} if self.latched else self.law.controller.telemetry()
             v = {item: float(tele.get(key, 0.0)) for item, key in TELEMETRY_KEYS.items()}
@@ -233,6 +295,19 @@ class ControllerNode:
         if schedule.due("CTRL_STATUS", tick):
             self._send_status(tick)
 
+    def send_safe_stop(self) -> None:
+        """Zero force for the next tick and CTRL_STATUS SAFE_STOP: the node is leaving."""
+        nxt = self.tick + 1 if self.tick is not None else 0
+        self.mode = frames.Mode.SAFE_STOP
+        try:
+            cmd = frames.ForceCommand(0.0, nxt, self._next_alive("FORCE_CMD"))
+            self._send(frames.encode_force_command(cmd), "FORCE_CMD")
+            self._send_status(nxt)
+        except (can.CanError, OSError) as exc:  # the bus itself failed: nothing to send on
+            log.error("controller: could not send the final zero force: %s", exc)
+            return
+        log.info("controller: sent zero force for tick %d and SAFE_STOP before exiting", nxt)
+
     # ---------------------------------------------------------------- faults
 
     def latch(self, flag: frames.Fault, reason: str, send: bool = True) -> None:
@@ -240,6 +315,7 @@ class ControllerNode:
         if self.latched:
             return
         self.latched = flag
+        self.ever_faulted = True
         self.mode = frames.Mode.FAULT
         tick = self.tick if self.tick is not None else -1
         self.fault_events.append(FaultEvent(tick, flag.name or "", reason, now_ns()))
@@ -250,6 +326,8 @@ class ControllerNode:
         self.next_heartbeat_ns = now_ns() + self.heartbeat_ns
 
     def rearm(self) -> None:
+        """Clear a latched fault and start the law afresh (integral 0, estimates theta0);
+        the tick continues (FEEDBACK's counter check is kept)."""
         self.rearm_requested = False
         if not self.latched:
             return
@@ -258,7 +336,8 @@ class ControllerNode:
         self.latched = frames.Fault(0)
         self.mode = frames.Mode.RUN if self.tick is not None else frames.Mode.INIT
         self.law.reset()
-        self.rx.alive.reset()
+        for arbitration_id in (frames.DRIVE_STATUS_ID,):
+            self.rx.alive.reset(arbitration_id)
         self.invalid_streak = 0
         self.last_valid_ns = now_ns()
         self.next_heartbeat_ns = None
@@ -288,8 +367,12 @@ class ControllerNode:
         return max(0.0, min(candidates))
 
     def run(self) -> None:
-        with gc_paused():
-            self._run()
+        """The loop until the last tick, a signal or idle exit; then zero force."""
+        try:
+            with gc_paused():
+                self._run()
+        finally:
+            self.send_safe_stop()
 
     def _run(self) -> None:
         t0 = time.monotonic()
@@ -302,6 +385,8 @@ class ControllerNode:
                     self.rearm()
                 if msg is None:
                     self._on_timer(rx_ns)
+                    if self.record is not None:
+                        self.record.pump()
                     if self.cfg.idle_exit and time.monotonic() - last_frame > self.cfg.idle_exit:
                         log.warning("controller: no frame for %.1f s; exiting",
                                     self.cfg.idle_exit)
@@ -325,6 +410,8 @@ class ControllerNode:
             self.next_heartbeat_ns = t + self.heartbeat_ns if self.latched else None
 
     def on_message(self, msg: can.Message, rx_ns: int) -> None:
+        if msg.arbitration_id == frames.FEEDBACK_ID:
+            self._resync_after_silence(rx_ns)
         got = self.rx.receive(msg)
         if got is None:
             if msg.arbitration_id == frames.FEEDBACK_ID and self.rx.last_reject is not None:
@@ -332,18 +419,54 @@ class ControllerNode:
                 self.last_invalid = self.rx.last_reject
             self.rx.last_reject = None
             return
-        frame, _ = got
+        frame, result = got
         if isinstance(frame, frames.Feedback):
-            self._on_feedback(frame, msg, rx_ns)
-        elif isinstance(frame, frames.Status) and frame.mode != self.drive_mode:
+            tick = self._full_tick(frame, result)
+            if tick is not None:
+                self._on_feedback(frame, tick, msg, rx_ns)
+        elif isinstance(frame, frames.Status):
+            self._on_drive_status(frame)
+
+    def _resync_after_silence(self, rx_ns: int) -> None:
+        """After RESYNC_PERIODS of silence in real time, FEEDBACK's distance is ambiguous:
+        forget its counter and expect the tick the wall clock gives."""
+        if (self.cfg.wall_clock_ticks and self.tick is not None
+                and self.last_valid_ns is not None
+                and rx_ns - self.last_valid_ns >= RESYNC_PERIODS * self.period_ns):
+            self.expected_tick = self.tick + round((rx_ns - self.last_valid_ns)
+                                                   / self.period_ns)
+            self.rx.alive.reset(frames.FEEDBACK_ID)
+
+    def _full_tick(self, fb: frames.Feedback, result: object) -> int | None:
+        """The drive's tick of an accepted FEEDBACK (None: refused as not newer)."""
+        if self.tick is None:
+            return fb.tick
+        status = getattr(result, "status", None)
+        if status is Continuity.FIRST and self.expected_tick is not None:
+            tick = unwrap_tick(self.expected_tick + TICK_MODULUS // 2, fb.tick)
+            expected, self.expected_tick = self.expected_tick, None
+            if tick <= self.tick:
+                self.rx.reject("Older", f"FEEDBACK (0x{frames.FEEDBACK_ID:03X}): tick "
+                               f"{tick} after a silence is not after {self.tick}")
+                return None
+            log.warning("controller: FEEDBACK after a silence of >= %d periods: tick %d "
+                        "(wall clock expects %d)", RESYNC_PERIODS, tick, expected)
+            return tick
+        return self.tick + getattr(result, "advance", 0)
+
+    def _on_drive_status(self, frame: frames.Status) -> None:
+        if frame.mode != self.drive_mode:
             log.info("controller: drive reports mode %s faults %s at tick %d",
                      frame.mode.name, frame.faults, frame.tick)
             self.drive_mode = frame.mode
+        if frame.mode in (frames.Mode.SAFE_STOP, frames.Mode.FAULT) and not self.latched:
+            self.latch(frames.Fault.PEER_FAULT, f"the drive reports {frame.mode.name} "
+                       f"(faults {frame.faults}) at its tick {frame.tick}")
 
-    def _on_feedback(self, fb: frames.Feedback, msg: can.Message, rx_ns: int) -> None:
+    def _on_feedback(self, fb: frames.Feedback, tick: int, msg: can.Message, rx_ns: int
+                     ) -> None:
         self.invalid_streak = 0
         self.last_valid_ns = rx_ns
-        tick = fb.tick if self.tick is None else unwrap_tick(self.tick + TICK_MODULUS - 1, fb.tick)
         self.tick = tick
         kernel_ns = self.clock.to_mono_ns(msg.timestamp) if msg.timestamp else rx_ns
         if rx_ns - kernel_ns > self.period_ns:  # waited a period in the queue: behind
@@ -379,11 +502,15 @@ class ControllerNode:
         if self.latched and not was_latched:
             self._send_status(tick)
         tele = self.law.controller.telemetry() if not self.latched else {}
-        self.rows.append((tick, tick * self.cfg.dt, fb.position, fb.velocity, xd, vd, xd_nom,
-                          u, u_sent, int(self.mode), self.latched.value | self.flags.value,
-                          rx_ns, kernel_ns, tx_ns, tx_ns - rx_ns, compute,
-                          *(tele.get(key, math.nan) for key in self.law.telemetry_keys)))
+        row = (tick, tick * self.cfg.dt, fb.position, fb.velocity, xd, vd, xd_nom,
+               u, u_sent, int(self.mode), self.latched.value | self.flags.value,
+               rx_ns, kernel_ns, tx_ns, tx_ns - rx_ns, compute,
+               *(tele.get(key, math.nan) for key in self.law.telemetry_keys))
+        self.rows.append(row)
         self._send_periodic(tick)
+        if self.record is not None:
+            self.record.add(row)
+            self.record.pump()
         if self.cfg.ticks is not None and tick >= self.cfg.ticks - 1:
             self.done = True
 
@@ -405,5 +532,20 @@ class ControllerNode:
             fault_events=list(self.fault_events), behind=self.behind,
             turnaround_us=latency_stats(turn), rx_queue_us=latency_stats(queue))
 
-    def write(self, record: Path | None, summary: Path | None) -> None:
-        write_outputs(record, self.columns, self.rows, summary, self.summary(), self.rx, log)
+    def finish(self, summary: Path | None) -> None:
+        """Close the record (complete), write the summary, log the receive statistics."""
+        if self.record is not None:
+            self.record.close()
+        if summary is not None:
+            write_json(summary, self.summary())
+        for line in self.rx.summary_lines():
+            log.info("%s", line)
+
+    def exit_code(self) -> int:
+        """1 if the run faulted (a fault was latched, or no FEEDBACK came at all), else 0."""
+        if self.ever_faulted:
+            return EXIT_FAULTED
+        if not self.rows:
+            log.error("controller: no valid FEEDBACK received: nothing was controlled")
+            return EXIT_FAULTED
+        return EXIT_OK

@@ -14,10 +14,15 @@ Per tick k (period dt, absolute schedule t_k = t_0 + k dt):
   with SIGUSR1 (a drive's reset input).
 - Every received frame is validated (`controller.bus.receiver.Receiver`); rejected frames
   are counted and logged and never applied. Commands answering an older tick than the
-  one already applied are rejected as stale (Flt_CmdStale).
+  one already applied are rejected as stale (Flt_CmdStale); a command may answer the next
+  tick (the controller's final zero force, sent before it exits).
+- CTRL_STATUS SAFE_STOP before the last tick (the controller stopped): safe torque off at
+  once (Flt_PeerFault), latched like a command timeout.
 - DRIVE_STATUS on its phase of the DBC's schedule (`controller.bus.schedule`).
 
-The per-tick record (`RECORD_COLUMNS`) and a JSON summary are written at exit.
+The per-tick record (`RECORD_COLUMNS`) is streamed to disk during the run (at least every
+second); the JSON summary is written at exit. FEEDBACK's send instant (fb_tx_ns) is taken
+just before the frame goes to the bus, so no receiver can see it earlier.
 """
 
 from __future__ import annotations
@@ -34,8 +39,10 @@ import can
 from controller.bus import frames, schedule
 from controller.bus.counters import unwrap_tick
 from controller.bus.receiver import Receiver
-from controller.bus.report import NodeSummary, cpu_times
-from controller.runtime.process import Stop, write_outputs
+from controller.bus.report import NodeSummary
+from controller.bus.schedule import MAX_LOOP_RATE_HZ
+from controller.runtime.process import Stop, cpu_times
+from controller.runtime.records import RecordStream, write_json
 from controller.runtime.timing import (
     ClockMap,
     LatencyStats,
@@ -72,12 +79,25 @@ class DriveConfig:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
             raise ValueError(f"rate must be > 0 Hz, got {self.rate_hz!r}")
-        if self.n_ticks < 1:
-            raise ValueError(f"duration {self.duration!r} s is shorter than one period")
+        if self.rate_hz > MAX_LOOP_RATE_HZ:
+            raise ValueError(f"rate {self.rate_hz:g} Hz is above {MAX_LOOP_RATE_HZ:g} Hz, what "
+                             "the node loops and the bus can carry (controller.bus.schedule)")
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"duration must be a finite number > 0 s, got {self.duration!r}")
         if self.cmd_timeout_cycles < 1:
             raise ValueError("cmd_timeout_cycles must be >= 1")
         if self.mode not in ("realtime", "lockstep"):
             raise ValueError(f"mode must be realtime or lockstep, got {self.mode!r}")
+        for name, value, hi in (("spin_us", self.spin_us, 1e6 / self.rate_hz),
+                                ("start_delay", self.start_delay, 60.0),
+                                ("lockstep_timeout", self.lockstep_timeout, 600.0)):
+            if not (math.isfinite(value) and 0 <= value <= hi):
+                raise ValueError(f"{name} must be a finite number in [0, {hi:g}], "
+                                 f"got {value!r}")
+        if self.lockstep_timeout == 0:
+            raise ValueError("lockstep_timeout must be > 0")
+        if self.n_ticks < 1:
+            raise ValueError(f"duration {self.duration!r} s is shorter than one period")
 
     @property
     def dt(self) -> float:
@@ -134,10 +154,12 @@ class Drive:
         self.newest_tick = -1  # newest command tick accepted (for the stale check)
         self.streak = 0  # consecutive intervals without a new command
         self.sto = False
-        self.sto_event: StoEvent | None = None
+        self.sto_event: StoEvent | None = None  # the newest safe torque off
+        self.sto_events: list[StoEvent] = []
         self.mode = frames.Mode.INIT
         self.flags = frames.Fault(0)  # raised since the last DRIVE_STATUS
         self.ctrl_mode: frames.Mode | None = None
+        self.controller_stopped = False  # CTRL_STATUS SAFE_STOP seen
         self.rearm_requested = False
 
     # ---------------------------------------------------------------- receiving
@@ -149,14 +171,16 @@ class Drive:
         frame, _ = got
         if isinstance(frame, frames.ForceCommand):
             self._on_command(frame, msg)
-        elif (isinstance(frame, frames.Status) and frame.source == "CONTROLLER"
-              and frame.mode != self.ctrl_mode):
-            log.info("drive: controller reports mode %s faults %s at tick %d",
-                     frame.mode.name, frame.faults, frame.tick)
-            self.ctrl_mode = frame.mode
+        elif isinstance(frame, frames.Status) and frame.source == "CONTROLLER":
+            if frame.mode != self.ctrl_mode:
+                log.info("drive: controller reports mode %s faults %s at tick %d",
+                         frame.mode.name, frame.faults, frame.tick)
+                self.ctrl_mode = frame.mode
+            if frame.mode is frames.Mode.SAFE_STOP:
+                self.controller_stopped = True
 
     def _on_command(self, cmd: frames.ForceCommand, msg: can.Message) -> None:
-        tick = unwrap_tick(self.k, cmd.tick)
+        tick = unwrap_tick(self.k + 1, cmd.tick)  # up to the next tick: a final zero force
         if tick <= self.newest_tick:
             self.rx.reject("Stale", f"FORCE_CMD answers tick {tick}, newest accepted "
                            f"{self.newest_tick}", frames.Fault.CMD_STALE)
@@ -176,10 +200,10 @@ class Drive:
             self.rearm_requested = False
             if self.sto:
                 log.warning("drive: re-armed at tick %d (SIGUSR1)", k)
-            self.sto, self.streak = False, 0
+            self.sto, self.streak, self.controller_stopped = False, 0, False
             self.mode = frames.Mode.RUN if self.applied else frames.Mode.INIT
-        eligible = [c for c in self.pending
-                    if deadline_ns is None or c.arrival_ns <= deadline_ns]
+        eligible = [c for c in self.pending  # answering up to tick k, in time
+                    if c.tick <= k and (deadline_ns is None or c.arrival_ns <= deadline_ns)]
         fresh = bool(eligible)
         if fresh:
             self.applied = eligible[-1]
@@ -189,14 +213,13 @@ class Drive:
                 self.mode = frames.Mode.RUN
         else:
             self.streak += 1
+        if not self.sto and self.controller_stopped and k < self.cfg.n_ticks - 1:
+            self._safe_torque_off(k, "controller_stopped", "the controller reported SAFE_STOP "
+                                  "(it stopped) before the last tick")
+            self.flags |= frames.Fault.PEER_FAULT
         if not self.sto and self.streak >= self.cfg.cmd_timeout_cycles:
-            self.sto = True
-            self.mode = frames.Mode.SAFE_STOP
-            last = self.applied.tick if self.applied else None
-            self.sto_event = StoEvent(k, "cmd_timeout", last)
-            log.error("drive: SAFE TORQUE OFF at tick %d: no valid FORCE_CMD for %d cycles "
-                      "(last applied command answered tick %s); force 0, latched until "
-                      "re-armed (SIGUSR1)", k, self.streak, last)
+            self._safe_torque_off(k, "cmd_timeout", f"no valid FORCE_CMD for {self.streak} "
+                                  "cycles")
         late = self.applied is None or self.applied.tick != k
         if late:
             self.flags |= frames.Fault.DEADLINE_MISS
@@ -208,6 +231,15 @@ class Drive:
         if self.applied is None:
             return 0.0, -1, late
         return self.applied.force, self.applied.tick, late
+
+    def _safe_torque_off(self, k: int, reason: str, why: str) -> None:
+        self.sto = True
+        self.mode = frames.Mode.SAFE_STOP
+        last = self.applied.tick if self.applied else None
+        self.sto_event = StoEvent(k, reason, last)
+        self.sto_events.append(self.sto_event)
+        log.error("drive: SAFE TORQUE OFF at tick %d: %s (last applied command answered "
+                  "tick %s); force 0, latched until re-armed (SIGUSR1)", k, why, last)
 
     def status(self, k: int, alive: int) -> frames.Status:
         faults = self.flags | self.rx.take_flags()
@@ -228,6 +260,7 @@ class DriveNode:
         self.drive = Drive(cfg)
         self.plant = Plant(cfg.plant)
         self.rows: list[tuple[object, ...]] = []
+        self.record: RecordStream | None = None
         self.tx_counts = {"FEEDBACK": 0, "DRIVE_STATUS": 0}
         self.status_alive = 0
         self.misses = 0
@@ -249,6 +282,11 @@ class DriveNode:
         plant.friction(plant.advance(PlantState(), 0.0, self.cfg.dt))
         can.Message(arbitration_id=cmd.arbitration_id, data=cmd.data, is_extended_id=False)
 
+    def open_record(self, path: Path | None) -> None:
+        """Stream the per-tick record to `path` during the run."""
+        if path is not None:
+            self.record = RecordStream(path, RECORD_COLUMNS)
+
     def _send(self, frame: frames.Frame, name: str) -> None:
         self.bus.send(can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
                                   is_extended_id=False))
@@ -261,10 +299,12 @@ class DriveNode:
             msg = self.bus.recv(0.0)
 
     def _publish(self, k: int, s: PlantState) -> int:
+        """FEEDBACK(k) (and DRIVE_STATUS on its phase); returns the instant just before
+        FEEDBACK went to the bus."""
         self.drive.k = k
-        fb = frames.Feedback(s.x, s.v, k)
-        self._send(frames.encode_feedback(fb, saturate=True), "FEEDBACK")
+        frame = frames.encode_feedback(frames.Feedback(s.x, s.v, k), saturate=True)
         sent = now_ns()
+        self._send(frame, "FEEDBACK")
         if schedule.due("DRIVE_STATUS", k):
             self._send(frames.encode_status(self.drive.status(k, self.status_alive)),
                        "DRIVE_STATUS")
@@ -305,15 +345,18 @@ class DriveNode:
                 applied = self.drive.applied
                 rx_ns = applied.arrival_ns if applied is not None and cmd_tick == k else -1
                 friction = self.plant.friction(s)
-                self.rows.append((k, s.t, s.x, s.v, s.z, force, friction, cmd_tick, int(late),
-                                  int(self.drive.mode), wake, lateness, fb_tx, fb_tx - wake,
-                                  rx_ns))
+                row = (k, s.t, s.x, s.v, s.z, force, friction, cmd_tick, int(late),
+                       int(self.drive.mode), wake, lateness, fb_tx, fb_tx - wake, rx_ns)
+                self.rows.append(row)
                 s = self.plant.advance(s, force, dt)
                 if k + 1 < n:
                     wake = next_wake
                     lateness = wake - deadline if deadline is not None else 0
                     s = PlantState(s.x, s.v, s.z, s.ua, (k + 1) * dt, s.h)  # pin to the grid
                     fb_tx = self._publish(k + 1, s)
+                if self.record is not None:  # after FEEDBACK(k + 1) is out: slack time
+                    self.record.add(row)
+                    self.record.pump()
         except Stop:
             self.stopped_early = True
             log.warning("drive: stopped by signal after %d of %d ticks", len(self.rows), n)
@@ -349,6 +392,15 @@ class DriveNode:
             sto=self.drive.sto_event, wakeup_lateness_us=latency_stats(col["lateness_ns"]),
             rtt_us=latency_stats(rtt), commands_in_time=len(rx_ns))
 
-    def write(self, record: Path | None, summary: Path | None) -> None:
-        write_outputs(record, RECORD_COLUMNS, self.rows, summary, self.summary(),
-                      self.drive.rx, log)
+    def finish(self, summary: Path | None) -> None:
+        """Close the record (complete), write the summary, log the receive statistics."""
+        if self.record is not None:
+            self.record.close()
+        if summary is not None:
+            write_json(summary, self.summary())
+        for line in self.drive.rx.summary_lines():
+            log.info("%s", line)
+
+    def exit_code(self) -> int:
+        """1 if the drive went to safe torque off during the run, else 0."""
+        return 1 if self.drive.sto_events else 0

@@ -36,6 +36,6 @@ def write_outputs(trace: Trace, summary: RunSummary | HilSummary, out_dir: str |
     run = summary.run if isinstance(summary, HilSummary) else summary
     write_trace_csv(paths["trace.csv"], trace)
     if plot:
-        plot_trace(trace, paths["trace.png"], title or scenario_title(run))
+        plot_trace(trace, paths["trace.png"], title or scenario_title(run), run.plant_params)
     write_json(paths["summary.json"], summary)
     return paths

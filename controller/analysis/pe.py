@@ -99,6 +99,7 @@ def gram_levels(t: np.ndarray, v: np.ndarray, delta0: float, v0: float = 1e-3,
     stride (seconds) between window starts defaults to delta0 / 10.
     """
     t = np.asarray(t, dtype=float)
+    _steps(t)  # strictly increasing, >= 2 samples: else no window is defined
     w = regressor_array(v, v0, vc)
     n = _window_count(t, delta0)
     step = max(1, _window_count(t, stride) if stride else n // 10)

@@ -13,24 +13,29 @@ from controller.analysis.pe import gram_levels, section_4_6_report
 from controller.law.lyapunov import design
 from controller.law.params import ControllerParams
 from controller.law.reference import PersistentExcitation, Reference, Tone, task
+from controller.runtime.records import read_float_columns
 from plant_emulator.params import PlantParams
 
 
 def read_trace_columns(path: str | Path, names: tuple[str, ...] = ("t", "v")
                        ) -> dict[str, np.ndarray]:
-    """Columns of a trace.csv written by `simulate` / `hil` (header row, comma separated)."""
+    """Columns of a trace.csv written by `simulate` / `hil`: every row complete (a file cut
+    mid-row, or one without its final line end, is an error, not partial data)."""
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"no trace file {str(p)!r}")
-    with p.open() as f:
-        header = f.readline().strip().split(",")
-    missing = [n for n in names if n not in header]
+    with p.open("rb") as fh:
+        fh.seek(0, 2)
+        size = fh.tell()
+        fh.seek(max(0, size - 1))
+        if size and fh.read(1) != b"\n":
+            raise ValueError(f"{p}: the last row has no line end (a cut file)")
+    cols = read_float_columns(p)
+    missing = [n for n in names if n not in cols]
     if missing:
         raise ValueError(f"{p}: trace lacks column(s) {', '.join(missing)} "
-                         f"(has {', '.join(header)})")
-    data = np.loadtxt(p, delimiter=",", skiprows=1, usecols=[header.index(n) for n in names],
-                      ndmin=2)
-    return {n: data[:, i] for i, n in enumerate(names)}
+                         f"(has {', '.join(cols)})")
+    return {n: np.asarray(cols[n], dtype=float) for n in names}
 
 
 def pe_of_trace(t: np.ndarray, v: np.ndarray, delta0: float, eps0: float,

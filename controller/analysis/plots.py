@@ -9,6 +9,7 @@ its estimate against velocity (fig. 5-5).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -16,18 +17,26 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from controller.bench.closed_loop import Trace
+from controller.bench.summary import HilSummary
+from plant_emulator.params import PlantParams
 
 FIGSIZE = (10.0, 8.0)
 DPI = 120
-ESTIMATES = (("b_hat", r"$\hat b$"), ("alpha0_hat", r"$\hat\alpha_0$"),
-             ("alpha1_hat", r"$\hat\alpha_1$"))
+ESTIMATES = (("b_hat", r"$\hat b$ [N s/m]", "b"),
+             ("alpha0_hat", r"$\hat\alpha_0$ [N]", "alpha0"),
+             ("alpha1_hat", r"$\hat\alpha_1$ [N]", "alpha1"))
 
 
-def plot_trace(trace: Trace, path: str | Path, title: str = "") -> Path:
-    """Render `trace` to a PNG at `path` (10 x 8 in, 120 dpi); returns the path."""
+def plot_trace(trace: Trace, path: str | Path, title: str = "",
+               truth: PlantParams | None = None, hil: HilMarks | None = None) -> Path:
+    """Render `trace` to a PNG at `path` (10 x 8 in, 120 dpi); returns the path.
+
+    `truth`: the plant's parameters, drawn as dashed lines in the estimates panel (the
+    values the estimates would reach if the plant were the estimator's model). `hil`: the
+    force the drive applied, its late ticks and the faults of a HIL run."""
     t = trace["t"]
     x, xd, xd_nom = trace["x"], trace["xd"], trace["xd_nom"]
-    has_theta = all(name in trace.columns for name, _ in ESTIMATES)
+    has_theta = all(name in trace.columns for name, _, _ in ESTIMATES)
     fig = new_figure(FIGSIZE[0], FIGSIZE[1] * (4 / 3 if has_theta else 1.0))
     axes = fig.subplots(4 if has_theta else 3, 1, sharex=True)
     ax_x, ax_e, ax_u = axes[:3]
@@ -43,7 +52,13 @@ def plot_trace(trace: Trace, path: str | Path, title: str = "") -> Path:
     ax_e.axhline(0.0, color="black", lw=0.5)
     ax_e.set_ylabel("error $x_d - x$ [cm]")
 
-    ax_u.plot(t, trace["u"], color="tab:blue", lw=1.6, label="control u")
+    if hil is None:
+        ax_u.plot(t, trace["u"], color="tab:blue", lw=1.6, label="control u")
+    else:
+        ax_u.plot(t, trace["u_applied"], color="tab:blue", lw=1.6,
+                  label="force applied by the drive")
+        ax_u.plot(t, trace["u"], "--", color="tab:cyan", lw=0.8,
+                  label="computed u (NaN while faulted)")
     ax_u.plot(t, trace["F"], color="tab:orange", lw=0.8, label="friction F")
     if "f_hat" in trace.columns:
         ax_u.plot(t, trace["f_hat"], "--", color="tab:purple", lw=0.8, label=r"estimate $\hat F$")
@@ -51,16 +66,53 @@ def plot_trace(trace: Trace, path: str | Path, title: str = "") -> Path:
     ax_u.legend(loc="best", fontsize="small")
     if has_theta:
         ax_th = axes[3]
-        for name, label in ESTIMATES:
-            ax_th.plot(t, trace[name], lw=1.0, label=label)
-        ax_th.set_ylabel("estimates")
-        ax_th.legend(loc="best", fontsize="small", ncol=3)
+        for (name, label, field_name), color in zip(ESTIMATES, ("tab:blue", "tab:orange",
+                                                               "tab:green"), strict=True):
+            ax_th.plot(t, trace[name], lw=1.0, color=color, label=label)
+            if truth is not None:
+                ax_th.axhline(getattr(truth, field_name), ls="--", lw=0.8, color=color,
+                              label=f"plant {field_name}")
+        ax_th.set_ylabel("estimates [N s/m], [N]")
+        ax_th.legend(loc="best", fontsize="x-small", ncol=3)
+    if hil is not None:
+        for ax in axes:
+            for k, _what in hil.faults:
+                ax.axvline(k * trace.dt, color="tab:red", lw=1.0, alpha=0.8)
+        for k, what in hil.faults:
+            axes[0].annotate(what, (k * trace.dt, 1.0), xycoords=("data", "axes fraction"),
+                             fontsize="x-small", color="tab:red", rotation=90, va="top")
+        if len(hil.late_ticks):
+            ax_e.plot(np.asarray(hil.late_ticks) * trace.dt,
+                      np.full(len(hil.late_ticks), ax_e.get_ylim()[0]), "|", color="tab:red",
+                      ms=8, label=f"late ticks ({len(hil.late_ticks)})")
+            ax_e.legend(loc="best", fontsize="small")
     axes[-1].set_xlabel("time [s]")
 
     for ax in axes:
         ax.grid(True, alpha=0.3)
     ax_u.set_xlim(t[0], t[-1] + trace.dt)
     return save_figure(fig, path, title)
+
+
+@dataclass(frozen=True)
+class HilMarks:
+    """What a HIL trace plot marks: late ticks and faults (tick, what)."""
+
+    late_ticks: tuple[int, ...] = ()
+    faults: tuple[tuple[int, str], ...] = ()
+
+
+def plot_hil_trace(trace: Trace, path: str | Path, title: str, drive: dict[str, np.ndarray],
+                   summary: HilSummary) -> Path:
+    """A HIL run's trace.png: the force the drive applied (and the computed one), late
+    ticks and the faults of both nodes marked, estimates against the plant's values."""
+    late = tuple(int(k) for k in drive["tick"][drive["late"] > 0])
+    faults = [(ev.tick, f"controller {ev.fault}") for ev in summary.faults.controller]
+    if summary.faults.drive is not None:
+        sto = summary.faults.drive
+        faults.append((sto.tick, f"drive SAFE_STOP {sto.reason}"))
+    return plot_trace(trace, path, title, summary.run.plant_params,
+                      HilMarks(late, tuple(faults)))
 
 
 def save_figure(fig: Figure, path: str | Path, title: str = "") -> Path:

@@ -278,7 +278,7 @@ def run_case(case: Case, out_dir: str | None = None) -> Outcome:
         from controller.analysis.plots import plot_hysteresis, plot_trace  # workers only
 
         title = f"{case.key} ({case.figure}): {case.thesis}"
-        plot_trace(trace, Path(out_dir) / f"{case.key}.png", title)
+        plot_trace(trace, Path(out_dir) / f"{case.key}.png", title, case.scenario.plant)
         if case.hysteresis_plot:
             plot_hysteresis(trace, Path(out_dir) / f"{case.key}_hysteresis.png",
                             f"{case.key}: friction and estimate vs velocity (fig 5-5)",

@@ -11,6 +11,7 @@ drive may hold the command of an earlier tick.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -78,6 +79,32 @@ def write_trace_csv(path: Path, trace: Trace) -> Path:
     return write_csv(path, names, rows, float_format=lambda v: f"{v:.10g}")
 
 
+BYTES_PER_VALUE = 40  # a float in a Python list (24 + 8) while running, 8 in the array after
+
+
+def available_memory() -> int:
+    """Bytes the kernel says can be allocated without swapping (MemAvailable)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+
+
+def check_trace_fits(n_steps: int, n_columns: int, share: float = 0.5) -> None:
+    """Refuse (ValueError) a run whose trace would take more than `share` of the memory
+    available, before it starts."""
+    need = n_steps * n_columns * BYTES_PER_VALUE
+    have = available_memory()
+    if need > share * have:
+        raise ValueError(f"a trace of {n_steps} steps x {n_columns} columns needs about "
+                         f"{need / 2**30:.3g} GiB, more than half the {have / 2**30:.3g} GiB "
+                         "available: shorten the duration or lower the rate")
+
+
 class PlantLike:
     """What the loop needs from a plant (Plant or RadauPlant)."""
 
@@ -98,6 +125,8 @@ def run_closed_loop(controller: Controller, plant: Plant | PlantLike, reference:
         raise ValueError(f"duration {duration!r} is shorter than one period {dt!r}")
     if wire is not None and wire.applied is not None and len(wire.applied) < n:
         raise ValueError(f"wire.applied has {len(wire.applied)} entries for {n} ticks")
+    check_trace_fits(n, len(TRACE_COLUMNS) + len(WIRE_COLUMNS) * (wire is not None)
+                     + len(controller.telemetry()))
     s = state or PlantState()
     friction = plant.friction if isinstance(plant, Plant) else Plant(plant.params).friction
     cols: dict[str, list[float]] = {c: [] for c in TRACE_COLUMNS}

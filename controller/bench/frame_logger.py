@@ -1,5 +1,11 @@
 """The frame logger process of the harness: every frame on the bus into a python-can log
-file (BLF, ASC, ...), until SIGTERM, then until the bus has been quiet for `drain_s`."""
+file (BLF, ASC, ...), until SIGTERM, then until the bus has been quiet for `drain_s`.
+
+A BLF file is checkpointed every `CHECKPOINT_S`: the frames buffered so far go out as a
+container and the file header is rewritten with the real start time, the frame count and
+the size, so the file reads back with `can.LogReader` even after the logger is killed,
+missing at most the frames of the last second.
+"""
 
 from __future__ import annotations
 
@@ -7,13 +13,65 @@ import os
 import signal
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import can
 
-from controller.bench.summary import LoggerSummary
-from controller.bus.report import cpu_times
+from controller.runtime.process import cpu_times
 from controller.runtime.records import atomic_write_text, write_json
+
+
+@dataclass(frozen=True)
+class LoggerSummary:
+    """logger.json: frames written to the log file."""
+
+    node: str
+    frames: int
+    file: str
+    cpu_user_s: float
+    cpu_sys_s: float
+    wall_s: float
+
+
+CHECKPOINT_S = 1.0
+
+
+class CheckpointedBLFWriter(can.BLFWriter):
+    """python-can's BLF writer whose file is complete at every `checkpoint`."""
+
+    def __init__(self, path: Path, **kwargs: object) -> None:
+        super().__init__(path, **kwargs)  # type: ignore[arg-type]
+        self._lock = threading.Lock()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        with self._lock:
+            super().on_message_received(msg)
+
+    def checkpoint(self) -> None:
+        """Write the buffered frames as containers and rewrite the header in place."""
+        with self._lock:
+            if self.file.closed:
+                return
+            while self._buffer_size > 0:
+                self._flush()
+            end = self.file.tell()
+            self.file.seek(0)
+            self._write_header(end)
+            self.file.seek(end)
+            self.file.flush()
+
+    def stop(self) -> None:
+        with self._lock:
+            super().stop()
+
+
+def open_writer(out: Path) -> can.Listener:
+    """The log file's writer: checkpointed BLF (uncompressed: no CPU bursts), else the
+    python-can writer its suffix names."""
+    if out.suffix == ".blf":
+        return CheckpointedBLFWriter(out, compression_level=0)
+    return can.Logger(out)
 
 
 class LoggerError(RuntimeError):
@@ -26,8 +84,7 @@ def log_frames(bus: can.BusABC, out: Path, summary: Path | None = None,
     until the bus was quiet for `drain_s`; the writer is stopped (BLF: last container and
     header flushed) and the bus shut down however it ends."""
     os.nice(10)  # the nodes' deadlines come first; a deep receive buffer absorbs the lag
-    kwargs = {"compression_level": 0} if out.suffix == ".blf" else {}  # no CPU bursts
-    writer = can.Logger(out, **kwargs)
+    writer = open_writer(out)
     counts = {"frames": 0}
     last = [time.monotonic()]
 
@@ -43,9 +100,14 @@ def log_frames(bus: can.BusABC, out: Path, summary: Path | None = None,
     try:
         if ready:
             atomic_write_text(ready, "ready\n")
+        checkpoint = getattr(writer, "checkpoint", None)
+        next_checkpoint = time.monotonic() + CHECKPOINT_S
         while not stop.wait(0.2):
             if notifier.exception is not None:
                 break
+            if checkpoint is not None and time.monotonic() >= next_checkpoint:
+                checkpoint()
+                next_checkpoint = time.monotonic() + CHECKPOINT_S
         while time.monotonic() - last[0] < drain_s:  # until the bus has been quiet
             time.sleep(0.05)
     finally:

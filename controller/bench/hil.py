@@ -25,13 +25,15 @@ record: every tick applies its own command).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -46,6 +48,7 @@ from controller.bench.closed_loop import (
     run_closed_loop,
     write_trace_csv,
 )
+from controller.bench.frame_logger import LoggerSummary
 from controller.bench.scenario import Scenario, run_summary
 from controller.bench.stall_sentinel import (
     MAX_CPUS,
@@ -65,12 +68,11 @@ from controller.bench.summary import (
     FramesInfo,
     HilInfo,
     HilSummary,
-    LoggerSummary,
     PlatformStalls,
 )
 from controller.bus.busload import bus_load, mean_bits_per_cycle
 from controller.bus.report import NodeSummary
-from controller.bus.schedule import hil_schedule
+from controller.bus.schedule import MAX_LOOP_RATE_HZ, hil_schedule
 from controller.bus.transport import (
     RCVBUF_BYTES,
     BusSetup,
@@ -80,7 +82,7 @@ from controller.bus.transport import (
     write_bus_config,
 )
 from controller.fixed.registry import build_controller
-from controller.node import BASE_COLUMNS, ControllerSummary, Limits
+from controller.node import BASE_COLUMNS, RESYNC_PERIODS, ControllerSummary, Limits
 from controller.runtime.process import die_with_parent
 from controller.runtime.records import (
     from_jsonable,
@@ -100,7 +102,11 @@ INJECTED_FILE = "injected.csv"
 
 
 class HilError(RuntimeError):
-    """A node failed to start, crashed or the run timed out (children are stopped)."""
+    """A node crashed or the run timed out (children are stopped)."""
+
+
+class HilStartError(HilError):
+    """A node did not start (the run could not begin)."""
 
 
 # ------------------------------------------------------------------ processes
@@ -118,6 +124,7 @@ class Child:
     proc: subprocess.Popen[bytes]
     log: Path
     ready: Path
+    finishes: bool = False  # may end by itself (exit code 0) before the run does
 
     def log_tail(self, n: int = 30) -> str:
         try:
@@ -129,10 +136,11 @@ class Child:
         end = time.monotonic() + timeout
         while not self.ready.exists():
             if self.proc.poll() is not None:
-                raise HilError(f"{self.name} exited with {self.proc.returncode} before it "
-                               f"was ready:\n{self.log_tail()}")
+                raise HilStartError(f"{self.name} exited with {self.proc.returncode} before "
+                                    f"it was ready:\n{self.log_tail()}")
             if time.monotonic() > end:
-                raise HilError(f"{self.name} not ready after {timeout:g} s:\n{self.log_tail()}")
+                raise HilStartError(f"{self.name} not ready after {timeout:g} s:\n"
+                                    f"{self.log_tail()}")
             time.sleep(0.01)
 
     def stop(self, grace: float = 5.0) -> int:
@@ -209,7 +217,7 @@ class Session:
         return open_bus(rcvbuf=rcvbuf, config=self.config)
 
     def spawn(self, name: str, args: Sequence[str], wait_ready: bool = True,
-              bus: bool = True) -> Child:
+              bus: bool = True, finishes: bool = False) -> Child:
         """Start ``python ARGS [--config bus.conf] --ready FILE`` with output to NAME.log."""
         ready = self.out / f".{name}.ready"
         ready.unlink(missing_ok=True)
@@ -219,7 +227,7 @@ class Session:
             proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=fh,
                                     stderr=subprocess.STDOUT, env=child_env(),
                                     preexec_fn=_preexec)
-        child = Child(name, proc, log, ready)
+        child = Child(name, proc, log, ready, finishes)
         self.children.append(child)
         if wait_ready:
             child.wait_ready(self.startup_timeout)
@@ -266,6 +274,23 @@ class HilConfig:
     overruns: tuple[tuple[int, int], ...] = ()  # (tick, us): controller busy-waits (tests)
     sentinel: bool = False  # real time: stall sentinels attribute misses (root; they cost)
 
+    def __post_init__(self) -> None:
+        rate = self.scenario.rate_hz
+        if rate > MAX_LOOP_RATE_HZ:
+            raise ValueError(f"--rate {rate:g} Hz is above {MAX_LOOP_RATE_HZ:g} Hz, what the "
+                             "node loops and the bus can carry (controller.bus.schedule)")
+        if not 1 <= self.stale_cycles < RESYNC_PERIODS or self.cmd_timeout_cycles < 1:
+            raise ValueError(f"--stale-cycles must be in 1..{RESYNC_PERIODS - 1} and "
+                             "--cmd-timeout-cycles >= 1")
+        if not (math.isfinite(self.start_delay) and 0.0 <= self.start_delay <= 60.0):
+            raise ValueError(f"--start-delay must be in [0, 60] s, got {self.start_delay!r}")
+        if self.spin_us is not None and not (math.isfinite(self.spin_us)
+                                             and 0.0 <= self.spin_us <= 1e6 / rate):
+            raise ValueError(f"--spin-us must be in [0, {1e6 / rate:g}] us (one period), "
+                             f"got {self.spin_us!r}")
+        if self.timeout is not None and not (math.isfinite(self.timeout) and self.timeout > 0):
+            raise ValueError(f"--timeout must be a finite number > 0 s, got {self.timeout!r}")
+
     @property
     def spin(self) -> float:
         if self.spin_us is not None:
@@ -306,7 +331,7 @@ def controller_args(cfg: HilConfig) -> list[str]:
             str(cfg.stale_cycles), "--force-limit", repr(lim.force), "--x-min", repr(lim.x_min),
             "--x-max", repr(lim.x_max), "--v-max", repr(lim.v_max), "--idle-exit", "30"]
     if cfg.mode == "lockstep":  # no wall-clock period: stale only after a long silence
-        args += ["--stale-timeout", "10"]
+        args += ["--lockstep", "--stale-timeout", "10"]
     for tick, us in cfg.overruns:
         args += ["--overrun", f"{tick}:{us}"]
     return args
@@ -352,12 +377,158 @@ class HilResult:
     controller: dict[str, np.ndarray]
 
 
-def run_hil(cfg: HilConfig, out: str | Path,
-            notice: Callable[[str], object] = print) -> HilResult:
-    """Run one HIL scenario with node processes; write and return its results."""
+#: Files a run writes into its folder (glob patterns); an earlier run's are removed first.
+RUN_FILES = ("frames.blf", "timing.csv", "trace.csv", "trace.png", "summary.json",
+             "bus.conf", "drive.csv", "controller.csv", "*.csv.part", "drive.json",
+             "controller.json", "logger.json", "*.log", INJECTED_FILE, "sentinel-cpu*.csv",
+             "sentinel-cpu*.json", ".*.ready")
+SUPERVISE_S = 0.1  # the harness looks at every child this often (a death is seen in 0.1 s)
+DRIVE_END_GRACE_S = 10.0  # after the controller's last tick, for the drive to finish
+
+
+class HilStopped(HilError):
+    """The harness was stopped by SIGTERM / SIGINT (every node stopped, files finished)."""
+
+
+def clear_run_files(out: Path) -> list[Path]:
+    """Remove the files an earlier run left in `out` (only the names a run writes)."""
+    removed = []
+    for pattern in RUN_FILES:
+        for path in out.glob(pattern):
+            if path.is_file():
+                path.unlink()
+                removed.append(path)
+    return removed
+
+
+@contextlib.contextmanager
+def stopped_by_signals() -> Iterator[None]:
+    """SIGTERM / SIGINT raise `HilStopped` in the main thread (so the session stops its
+    nodes and they finish their files); the previous handlers are restored after."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum: int, _frame: object) -> None:
+        raise HilStopped(f"stopped by {signal.Signals(signum).name}; every node was stopped "
+                         "and finished its files")
+
+    old = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+
+
+def _controller_finished(out: Path, n_ticks: int) -> bool:
+    """The controller wrote its summary after answering the last tick."""
+    try:
+        s = read_summary(out / "controller.json", ControllerSummary)
+    except (OSError, ValueError):
+        return False
+    return isinstance(s, ControllerSummary) and s.last_tick is not None and \
+        s.last_tick >= n_ticks - 1
+
+
+def supervise(sess: Session, cfg: HilConfig, drive: Child, ctrl: Child,
+              progress: Callable[[float], None] | None = None) -> None:
+    """Wait for the drive to finish its run, watching every child all along: a node that
+    dies (or ends before its time) stops the run within `SUPERVISE_S`, named."""
+    n = cfg.scenario.n_steps
+    end = time.monotonic() + cfg.wall_timeout
+    ctrl_done_at: float | None = None
+    rows = RowCounter(sess.out / "drive.csv.part")
+    next_progress = 0.0
+    while drive.proc.poll() is None:
+        now = time.monotonic()
+        if now > end:
+            raise HilError(f"drive still running after {cfg.wall_timeout:g} s; stopped all "
+                           f"nodes\n{drive.log_tail()}")
+        for child in sess.children:
+            rc = child.proc.poll()
+            if rc is None or child is drive or (child.finishes and rc == 0):
+                continue
+            if child is ctrl and rc in (0, 1) and (ctrl_done_at is not None or
+                                                   _controller_finished(sess.out, n)):
+                ctrl_done_at = ctrl_done_at or now  # answered the last tick: drive ends next
+                continue
+            what = "exited" if rc >= 0 else f"was killed by {signal.Signals(-rc).name}"
+            if child is ctrl:
+                _await_safe_stop(drive, cfg)
+            raise HilError(f"{child.name} {what} (exit code {rc}) while the drive was still "
+                           f"running; stopped the run\n{child.log_tail()}")
+        if ctrl_done_at is not None and now - ctrl_done_at > DRIVE_END_GRACE_S:
+            raise HilError(f"the drive did not finish within {DRIVE_END_GRACE_S:g} s of the "
+                           f"controller's last tick\n{drive.log_tail()}")
+        if progress is not None and now >= next_progress:
+            progress(min(1.0, rows.count() / n))
+            next_progress = now + 0.5
+        time.sleep(SUPERVISE_S)
+    if drive.proc.returncode not in (0, 1):  # 1: ran, but went to safe torque off
+        raise HilError(f"drive exited with {drive.proc.returncode}:\n{drive.log_tail()}")
+
+
+def _await_safe_stop(drive: Child, cfg: HilConfig) -> None:
+    """After the controller died: give the drive its command timeout (plus two periods,
+    at most 1 s in all) to go to safe torque off before the run is stopped."""
+    wait = min(1.0 - SUPERVISE_S, (cfg.cmd_timeout_cycles + 2) / cfg.scenario.rate_hz)
+    end = time.monotonic() + wait
+    while time.monotonic() < end and drive.proc.poll() is None:
+        try:
+            if "SAFE TORQUE OFF" in drive.log.read_text(errors="replace"):
+                return
+        except OSError:
+            pass
+        time.sleep(0.02)
+
+
+class RowCounter:
+    """Rows a node has streamed to its record so far (read incrementally)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path, self.offset, self.lines = path, 0, 0
+
+    def count(self) -> int:
+        try:
+            with open(self.path, "rb") as fh:
+                fh.seek(self.offset)
+                chunk = fh.read()
+        except OSError:
+            return max(0, self.lines - 1)
+        self.offset += len(chunk)
+        self.lines += chunk.count(b"\n")
+        return max(0, self.lines - 1)  # the header
+
+
+def run_hil(cfg: HilConfig, out: str | Path, notice: Callable[[str], object] = print,
+            progress: Callable[[float], None] | None = None) -> HilResult:
+    """Run one HIL scenario with node processes; write and return its results.
+
+    A run that fails (a node dies, the timeout, SIGTERM / SIGINT) stops every node, leaves
+    their finished files and a summary.json that says it failed and why, and raises
+    `HilError`."""
     out = Path(out)
-    n_cpu = os.cpu_count() or 1
+    out.mkdir(parents=True, exist_ok=True)
+    removed = clear_run_files(out)
+    if removed:
+        notice(f"friction-hil hil: removed {len(removed)} files of an earlier run in {out}")
     start = time.perf_counter()
+    try:
+        with stopped_by_signals():
+            setup, plan, codes = _run_nodes(cfg, out, notice, progress)
+        wall = time.perf_counter() - start
+        return collect(cfg, out, setup, wall, plan, codes)
+    except HilError as exc:
+        write_json(out / "summary.json", {"status": "failed", "error": str(exc),
+                                          "files": sorted(p.name for p in out.iterdir())})
+        raise
+
+
+def _run_nodes(cfg: HilConfig, out: Path, notice: Callable[[str], object],
+               progress: Callable[[float], None] | None
+               ) -> tuple[BusSetup, tuple[list[int], str], dict[str, int]]:
+    n_cpu = os.cpu_count() or 1
     with Session(out, cfg.transport, cfg.channel, cfg.log_frames) as sess:
         assert sess.setup is not None
         if sess.setup.notice:
@@ -385,21 +556,16 @@ def run_hil(cfg: HilConfig, out: str | Path,
             injector = sess.spawn("injector", ["-m", "controller", "inject", *faults,
                                                "--count", str(cfg.inject_count), "--rate",
                                                repr(cfg.inject_rate), "--delay", "0.2",
-                                               "--sent", str(out / INJECTED_FILE)])
+                                               "--sent", str(out / INJECTED_FILE)],
+                                  finishes=True)
         drive = sess.spawn("drive", [*drive_args(cfg), *pin_d, "--log", str(out / "drive.csv"),
                                      "--summary", str(out / "drive.json")])
-        try:
-            drive.proc.wait(cfg.wall_timeout)
-        except subprocess.TimeoutExpired:
-            raise HilError(f"drive still running after {cfg.wall_timeout:g} s; stopped all "
-                           f"nodes\n{drive.log_tail()}") from None
-        if drive.proc.returncode != 0:
-            raise HilError(f"drive exited with {drive.proc.returncode}:\n{drive.log_tail()}")
+        supervise(sess, cfg, drive, ctrl, progress)
         try:
             ctrl.proc.wait(5.0)  # it exits after answering the last tick
         except subprocess.TimeoutExpired:
             ctrl.stop()
-        if ctrl.proc.returncode not in (0, -signal.SIGTERM):
+        if ctrl.proc.returncode not in (0, 1, -signal.SIGTERM):
             raise HilError(f"controller exited with {ctrl.proc.returncode}:\n"
                            f"{ctrl.log_tail()}")
         if injector is not None:
@@ -408,9 +574,9 @@ def run_hil(cfg: HilConfig, out: str | Path,
             except subprocess.TimeoutExpired:
                 injector.stop()
         setup = sess.setup
+        codes = {"drive": drive.proc.returncode, "controller": ctrl.proc.returncode}
     sess.check_logger()
-    wall = time.perf_counter() - start
-    return collect(cfg, out, setup, wall, plan)
+    return setup, plan, codes
 
 
 # ------------------------------------------------------------------ results
@@ -515,8 +681,11 @@ def attribute(cfg: HilConfig, out: Path, drive: dict[str, np.ndarray],
 
 
 def collect(cfg: HilConfig, out: Path, setup: BusSetup, wall: float,
-            plan: tuple[list[int], str]) -> HilResult:
-    """Read the nodes' outputs back; write trace.csv, timing.csv and summary.json."""
+            plan: tuple[list[int], str], codes: dict[str, int] | None = None) -> HilResult:
+    """Read the nodes' outputs back; write trace.csv, timing.csv and summary.json.
+
+    The run is "faulted" when the controller latched a fault, the drive went to safe
+    torque off, or a node said so by its exit code (1: e.g. no FEEDBACK at all)."""
     s = cfg.scenario
     drive = read_record(out / "drive.csv")
     ctrl = read_record(out / "controller.csv")
@@ -557,6 +726,9 @@ def collect(cfg: HilConfig, out: Path, setup: BusSetup, wall: float,
         faults=FaultsInfo(list(c_sum.fault_events) if c_sum else [], d_sum.sto),
         cpu=CpuInfo(_cpu(d_sum), _cpu(c_sum), _cpu(l_sum)),
         bus_load=_bus_load(s.rate_hz, l_sum.frames if l_sum else 0, d_sum.loop_s),
+        status="faulted" if (c_sum is None or c_sum.fault_events or d_sum.sto is not None
+                             or any(rc == 1 for rc in (codes or {}).values())) else "ok",
+        exit_codes=dict(codes or {}),
     )
     write_results(trace, summary, out)
     return HilResult(trace, summary, out, drive, ctrl)

@@ -8,9 +8,11 @@ a run's files is `controller.analysis.outputs`.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 
 from controller.bench.closed_loop import Trace, run_closed_loop
 from controller.bench.metrics import summarize
@@ -38,9 +40,11 @@ class Scenario:
     arith: str = "float"  # "fixed": the controller's fixed-point twin
 
     def __post_init__(self) -> None:
-        self.control  # noqa: B018  (validates task, controller and arithmetic)
+        self.control  # noqa: B018  (validates the control law: task, gains, p.e., formats)
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"duration must be a finite number > 0 s, got {self.duration!r}")
 
-    @property
+    @cached_property
     def control(self) -> ControlSpec:
         """The control law alone (what the controller node is given)."""
         return ControlSpec(self.task, self.controller, self.rate_hz, self.pe, self.params,

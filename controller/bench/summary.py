@@ -64,18 +64,6 @@ class RunSummary:
         return out
 
 
-@dataclass(frozen=True)
-class LoggerSummary:
-    """logger.json: frames written to the log file."""
-
-    node: str
-    frames: int
-    file: str
-    cpu_user_s: float
-    cpu_sys_s: float
-    wall_s: float
-
-
 # --------------------------------------------------------------------------- HIL
 
 
@@ -176,6 +164,12 @@ class HilSummary:
     faults: FaultsInfo
     cpu: CpuInfo
     bus_load: BusLoad
+    status: str = "ok"  # "ok", or "faulted": a node latched a fault or went to safe stop
+    exit_codes: dict[str, int] = field(default_factory=dict)  # of the nodes
+
+    @property
+    def faulted(self) -> bool:
+        return self.status != "ok"
 
     @property
     def n_steps(self) -> int:

@@ -65,7 +65,8 @@ class Continuity(StrEnum):
     FIRST = "first"  # no previous frame of this ID (start, or after reset)
     OK = "ok"  # previous + 1
     REPEATED = "repeated"  # same counter again: stale / stuck sender or duplicate
-    SKIPPED = "skipped"  # previous + 1 + lost: `lost` frames missing (modulo the counter)
+    SKIPPED = "skipped"  # previous + 1 + lost: `lost` frames missing, 1 .. modulus/2 - 2
+    OLDER = "older"  # behind the newest (delta >= modulus/2): late, reordered or replayed
 
 
 @dataclass(frozen=True)
@@ -74,18 +75,33 @@ class AliveResult:
     arbitration_id: int
     counter: int
     previous: int | None
-    lost: int  # frames missing before this one (SKIPPED only), in 1 .. modulus - 2
+    lost: int  # frames missing before this one (SKIPPED only), in 1 .. modulus/2 - 2
 
     @property
     def ok(self) -> bool:
         return self.status in (Continuity.FIRST, Continuity.OK)
 
+    @property
+    def accepted(self) -> bool:
+        """The frame is newer than the previous one of its ID (FIRST, OK or SKIPPED)."""
+        return self.status not in (Continuity.REPEATED, Continuity.OLDER)
+
+    @property
+    def advance(self) -> int:
+        """Counter steps from the previous frame: 1 + lost (0 for FIRST, REPEATED, OLDER)."""
+        return 1 + self.lost if self.status in (Continuity.OK, Continuity.SKIPPED) else 0
+
 
 class AliveChecker:
     """Per-ID counter continuity on the receive side.
 
-    A repeated counter does not advance the reference; a skip resynchronises on the new
-    counter. A gap of n frames is indistinguishable from n + k * modulus frames.
+    With modulus M and delta = (counter - previous) mod M: 0 is REPEATED, 1 OK, 2 .. M/2 - 1
+    SKIPPED (delta - 1 frames lost; the reference moves on), M/2 .. M - 1 OLDER: behind the
+    newest frame (late, reordered or replayed), never taken for a skip forward. Neither a
+    repeated nor an older counter moves the reference. A gap of n frames is
+    indistinguishable from n + k M frames, and M/2 or more lost frames look older: after
+    such an outage the receiver rejects until the sender's counter comes round (at most
+    M/2 frames) or the checker is reset.
     """
 
     def __init__(self) -> None:
@@ -106,8 +122,9 @@ class AliveChecker:
             delta = (counter - previous) % modulus
             status, lost = ((Continuity.REPEATED, 0) if delta == 0 else
                             (Continuity.OK, 0) if delta == 1 else
-                            (Continuity.SKIPPED, delta - 1))
-        if status is not Continuity.REPEATED:
+                            (Continuity.SKIPPED, delta - 1) if delta < modulus // 2 else
+                            (Continuity.OLDER, 0))
+        if status not in (Continuity.REPEATED, Continuity.OLDER):
             self._last[arbitration_id] = counter
         return AliveResult(status, arbitration_id, counter, previous, lost)
 

@@ -59,6 +59,10 @@ class ReservedBits(FrameError):
     """Bits that no signal of the message uses are not zero."""
 
 
+class NotClassicCan(FrameError):
+    """A CAN FD or error frame: the matrix is classic CAN data frames."""
+
+
 # ------------------------------------------------------------------- quantisation
 
 
@@ -76,9 +80,10 @@ def quantize(fmt: SignalFormat, value: float) -> Quantized:
     """
     if math.isnan(value):
         raise OutOfRange(fmt.arbitration_id, f"{fmt.name} is NaN")
-    if math.isinf(value):
-        return Quantized(fmt.raw_max if value > 0 else fmt.raw_min, True)
-    raw = round_half_away(value / fmt.scale)
+    scaled = value / fmt.scale
+    if math.isinf(scaled) or abs(scaled) > 2.0 * max(-fmt.raw_min, fmt.raw_max):
+        return Quantized(fmt.raw_max if value > 0 else fmt.raw_min, True)  # far outside
+    raw = round_half_away(scaled)
     clamped = clamp(raw, fmt.raw_min, fmt.raw_max)
     return Quantized(clamped, clamped != raw)
 
@@ -128,6 +133,7 @@ class Fault(Flag):
     LIMIT_FORCE = 1 << 8
     CMD_STALE = 1 << 9
     DEADLINE_MISS = 1 << 10
+    PEER_FAULT = 1 << 11
 
 
 class TelemetryItem(IntEnum):
@@ -272,6 +278,10 @@ def _used_mask(message: Message, page: int | None = None) -> int:
 def _encode(message_name: str, raw: dict[str, int]) -> Frame:
     """Encode raw values with cantools; counters wrap modulo their width, CRC last."""
     message = DB.get_message_by_name(message_name)
+    for name in ("Tick", "Alive"):
+        r = raw.get(name, 0)
+        if isinstance(r, bool) or not isinstance(r, int):
+            raise OutOfRange(message.frame_id, f"{name} must be an integer, got {r!r}")
     values = {name: r % (1 << SIGNAL_FORMATS[(message_name, name)].bits)
               if name in ("Tick", "Alive") else r for name, r in raw.items()}
     data = bytearray(message.encode({**values, "Crc": 0}, scaling=False, strict=True))
@@ -389,11 +399,15 @@ class CanMessage(Protocol):
     is_extended_id: bool
     is_remote_frame: bool
     is_error_frame: bool
+    is_fd: bool
 
 
 def decode_can(msg: CanMessage) -> AnyFrame:
-    """`decode` a python-can message (remote frames fail as `WrongDlc`, error frames raise)."""
+    """`decode` a python-can message: CAN FD and error frames raise `NotClassicCan` (an FD
+    frame with 8 data bytes is no FEEDBACK, however it looks), remote frames `WrongDlc`."""
     if msg.is_error_frame:
-        raise UnknownId(msg.arbitration_id, "CAN error frame")
+        raise NotClassicCan(msg.arbitration_id, "CAN error frame")
+    if getattr(msg, "is_fd", False):
+        raise NotClassicCan(msg.arbitration_id, "CAN FD frame; the matrix is classic CAN")
     data = b"" if msg.is_remote_frame else bytes(msg.data)
     return decode(msg.arbitration_id, data, msg.dlc, is_extended=msg.is_extended_id)

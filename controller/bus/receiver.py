@@ -17,8 +17,10 @@ import can
 from controller.bus import counters, frames
 from controller.bus.dbc import frame_name
 
-_FLAG_OF = {"BadCrc": "CRC_ERROR", "WrongDlc": "DLC_ERROR", "OutOfRange": "RANGE_ERROR",
-            "ReservedBits": "RANGE_ERROR", "Repeated": "COUNTER_ERROR"}
+_FLAG_OF = {"BadCrc": "CRC_ERROR", "WrongDlc": "DLC_ERROR", "NotClassicCan": "DLC_ERROR",
+            "OutOfRange": "RANGE_ERROR",
+            "ReservedBits": "RANGE_ERROR", "Repeated": "COUNTER_ERROR",
+            "Older": "COUNTER_ERROR"}
 
 
 @dataclass
@@ -50,8 +52,9 @@ class Receiver:
     transmits are ignored (the udp transport echoes them; on a real bus they would be a
     second sender). Rejections are counted by reason, logged (the first `log_limit` of
     each reason, then suppressed and counted) and raise the matching STATUS fault flag
-    until `take_flags`. A repeated counter is rejected (stale or stuck sender); a skipped
-    one is accepted and its missing frames are counted as lost.
+    until `take_flags`. A repeated counter is rejected (stale or stuck sender), so is one
+    behind the newest (late, reordered or replayed); a skipped one is accepted and its
+    missing frames are counted as lost.
     """
 
     def __init__(self, node: str, own_ids: set[int], log: logging.Logger,
@@ -80,6 +83,11 @@ class Receiver:
         if result.status is counters.Continuity.REPEATED:
             self.reject("Repeated", f"{frame_name(result.arbitration_id)}: counter "
                         f"{result.counter} repeated")
+            return None
+        if result.status is counters.Continuity.OLDER:
+            self.reject("Older", f"{frame_name(result.arbitration_id)}: counter "
+                        f"{result.counter} is behind the newest {result.previous} (late, "
+                        "reordered or replayed)")
             return None
         if result.status is counters.Continuity.SKIPPED:
             self.stats.lost += result.lost

@@ -1,11 +1,10 @@
 """What every node on the bus reports at the end of a run (its JSON summary), besides its
 per-cycle record: receive statistics, frames sent, compute time, CPU and wall time. The
 controller node and the drive emulator extend it (`controller.node.ControllerSummary`,
-`plant_emulator.node.DriveSummary`); the harness reads both back typed."""
+`plant_emulator.node.DriveSummary`); the harness reads them back typed."""
 
 from __future__ import annotations
 
-import resource
 from dataclasses import dataclass
 
 from controller.bus.receiver import RxStats
@@ -25,9 +24,3 @@ class NodeSummary:
     cpu_sys_s: float
     loop_s: float
     wall_s: float
-
-
-def cpu_times() -> tuple[float, float]:
-    """(user, system) CPU seconds of this process so far."""
-    usage = resource.getrusage(resource.RUSAGE_SELF)
-    return usage.ru_utime, usage.ru_stime

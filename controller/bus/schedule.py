@@ -67,3 +67,9 @@ STATUS_PERIOD = SCHEDULE["CTRL_STATUS"].period
 def due(name: str, tick: int) -> bool:
     """Whether frame `name` of the schedule goes out in control tick `tick`."""
     return SCHEDULE[name].due(tick)
+
+#: The highest loop rate the nodes accept. The schedule's mean load is 351 bits per cycle
+#: with worst-case stuffing (`controller.bus.busload`): 70 % of a 1 Mbit/s bus at 2 kHz,
+#: all of it at 2.85 kHz; and the Python loops turn a cycle around in ~0.25 ms (p99) on
+#: this class of machine, half a period at 2 kHz.
+MAX_LOOP_RATE_HZ = 2000.0

@@ -69,10 +69,24 @@ def bus_kwargs(interface: str | None = None, channel: str | None = None,
     return {**given, "config_context": context, "ignore_config": ignore_config}
 
 
+NO_INTERFACE = ("no CAN interface given: pass --interface and --channel (e.g. --interface "
+                "socketcan --channel can0) or --config FILE (a python-can config file)")
+
+
 def open_bus(rcvbuf: int | None = None, **kwargs: Any) -> can.BusABC:
     """``can.Bus(**bus_kwargs(...))``; optionally enlarge the receive buffer."""
+    kw = bus_kwargs(**kwargs)
+    if not kw.get("interface") and not kw.get("ignore_config"):
+        try:  # python-can's own sources: ~/can.conf, CAN_INTERFACE, ...
+            found = can.util.load_config(context=kw.get("config_context"))
+        except (can.CanError, ValueError):
+            found = {}
+        if not found.get("interface"):
+            raise TransportError(NO_INTERFACE)
+    elif not kw.get("interface"):
+        raise TransportError(NO_INTERFACE)
     try:
-        bus = can.Bus(**bus_kwargs(**kwargs))
+        bus = can.Bus(**kw)
     except (can.CanError, ValueError, OSError, NotImplementedError, ImportError) as exc:
         raise TransportError(f"cannot open CAN bus {kwargs}: {exc}") from exc
     if rcvbuf:

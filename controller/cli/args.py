@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import tempfile
 from pathlib import Path
 
 from controller.cli.errors import CliError
@@ -85,10 +86,37 @@ def control_from_args(args: argparse.Namespace) -> ControlSpec:
         raise CliError(str(exc)) from None
 
 
-def check_out_dir(out: str | None) -> None:
-    """Fail before running if `out` exists and is not a directory."""
-    if out is not None and Path(out).exists() and not Path(out).is_dir():
+def check_out_dir(out: str | None, files: tuple[str, ...] = ("summary.json",)) -> None:
+    """Before anything runs: `out` must be a folder we can write, or one we can create.
+
+    Missing parents are created only under the working directory (``out/run``); a folder
+    elsewhere needs its parent to exist, so a typo never makes folders at the root. The
+    output `files` must not exist as folders; a probe file is written and removed."""
+    if out is None:
+        return
+    path = Path(out)
+    if path.exists() and not path.is_dir():
         raise CliError(f"--out {out!r} exists and is not a directory")
+    absolute = path.resolve()
+    cwd = Path.cwd().resolve()
+    if not path.exists():
+        parent = absolute.parent
+        if not parent.exists() and not absolute.is_relative_to(cwd):
+            raise CliError(f"--out {out!r}: its parent {str(parent)!r} does not exist (only "
+                           "folders under the working directory are made with their "
+                           "parents)")
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CliError(f"--out {out!r}: cannot create it: {exc.strerror}") from None
+    for name in files:
+        if (path / name).is_dir():
+            raise CliError(f"--out {out!r}: {name} there is a folder, not a file")
+    try:
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".probe-"):
+            pass
+    except OSError as exc:
+        raise CliError(f"--out {out!r} is not writable: {exc.strerror}") from None
 
 
 def float_list(text: str) -> list[float]:

@@ -6,7 +6,9 @@ import argparse
 import math
 
 from controller.analysis.compare import pe_text, run_compare
+from controller.cli.args import check_out_dir
 from controller.cli.errors import CliError
+from controller.fixed.registry import ControlSpec
 from controller.law.reference import TASKS, Tone
 from controller.runtime.records import json_text
 
@@ -79,8 +81,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise CliError(f"--duration must be a finite number > 0, got {args.duration!r}")
     if not (math.isfinite(args.rate) and args.rate > 0):
         raise CliError(f"--rate must be a finite number > 0 Hz, got {args.rate!r}")
+    check_out_dir(args.out, ("compare.png", "compare.json"))
     try:
         tones = tuple(Tone.parse(t) for t in args.pe)
+        ControlSpec(args.task, "adaptive", args.rate, tones, arith="fixed")  # validates
         summary = run_compare(args.task, tones, args.duration, dt=1.0 / args.rate,
                               c_step=args.c_step, out_dir=args.out, sweep=args.sweep,
                               sweep_duration=args.sweep_duration)

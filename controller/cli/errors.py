@@ -1,12 +1,27 @@
 """The CLI's errors and exit codes: engines raise their own errors (ValueError, HilError,
 TransportError, ...); the subcommands turn them into a `CliError`, which `main` prints as
-one line on stderr."""
+one line on stderr.
+
+Exit codes of every command (``friction-hil ...``, ``python -m controller ...``,
+``python -m plant_emulator``):
+
+    0  ran, no fault
+    1  ran but faulted: a latched controller fault, a drive safe stop, a node that died
+       during the run, a controller that received no FEEDBACK; for ``reproduce``, a claim
+       that behaved other than documented
+    2  could not run: bad input or configuration, no bus, a node that did not start
+"""
 
 from __future__ import annotations
 
 PROG = "friction-hil"
 EXIT_OK = 0
-EXIT_USAGE = 2  # bad input: nothing ran
+EXIT_FAULTED = 1  # ran, but faulted (or a check failed)
+EXIT_USAGE = 2  # could not run: nothing ran
+EXIT_CODES_HELP = ("exit codes: 0 ran, no fault; 1 ran but faulted (latched controller "
+                   "fault, drive safe stop, a node died, no FEEDBACK received; reproduce: a "
+                   "claim behaved other than documented); 2 could not run (bad input, no "
+                   "bus, a node did not start)")
 
 
 class CliError(Exception):

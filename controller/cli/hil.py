@@ -7,12 +7,20 @@ import sys
 from collections.abc import Sequence
 
 from controller.analysis.outputs import scenario_title
-from controller.analysis.plots import plot_trace
-from controller.bench.hil import LOG_FILE, HilConfig, HilError, run_hil
+from controller.analysis.plots import plot_hil_trace
+from controller.bench.hil import LOG_FILE, HilConfig, HilError, HilStartError, run_hil
 from controller.bench.summary import FaultsInfo, HilSummary
 from controller.bus.transport import TransportError
 from controller.cli.args import check_out_dir
-from controller.cli.errors import PROG, CliError
+from controller.cli.errors import (
+    EXIT_CODES_HELP,
+    EXIT_FAULTED,
+    EXIT_OK,
+    EXIT_USAGE,
+    PROG,
+    CliError,
+)
+from controller.cli.progress import progress_for
 from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
 from controller.node import Limits, parse_overrun
 from controller.runtime.records import json_text
@@ -21,29 +29,49 @@ from controller.runtime.records import json_text
 def add_hil_arguments(p: argparse.ArgumentParser) -> None:
     add_scenario_arguments(p)
     g = p.add_argument_group("HIL")
-    g.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
+    g.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime",
+                   help="realtime: the drive keeps its tick schedule and holds the last "
+                        "command on a miss; lockstep: the drive waits for each tick's "
+                        "command (deterministic, equals the offline bench bit for bit)")
     g.add_argument("--transport", choices=("auto", "socketcan", "udp-loopback"),
                    default="auto", help="auto: vcan0 if usable, else udp_multicast on lo "
                                         "in a private network namespace")
     g.add_argument("--channel", default="vcan0", help="SocketCAN channel (default vcan0)")
-    g.add_argument("--out", default="out/hil", metavar="DIR", help="output folder")
+    g.add_argument("--out", default="out/hil", metavar="DIR",
+                   help="output folder (an earlier run's files in it are removed first)")
     g.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    g.add_argument("--stale-cycles", type=int, default=10, metavar="N")
-    g.add_argument("--cmd-timeout-cycles", type=int, default=10, metavar="N")
-    g.add_argument("--force-limit", type=float, default=Limits.force, metavar="N")
-    g.add_argument("--x-min", type=float, default=Limits.x_min, metavar="M")
-    g.add_argument("--x-max", type=float, default=Limits.x_max, metavar="M")
-    g.add_argument("--v-max", type=float, default=Limits.v_max, metavar="M_S")
-    g.add_argument("--spin-us", type=float, default=None,
+    g.add_argument("--stale-cycles", type=int, default=10, metavar="CYCLES",
+                   help="controller: latch a fault after this many periods without valid "
+                        "FEEDBACK (default 10)")
+    g.add_argument("--cmd-timeout-cycles", type=int, default=10, metavar="CYCLES",
+                   help="drive: safe torque off after this many periods without a new "
+                        "valid FORCE_CMD (default 10)")
+    g.add_argument("--force-limit", type=float, default=Limits.force, metavar="NEWTON",
+                   help="controller: latch a fault when |u| exceeds this [N] (default "
+                        f"{Limits.force:g}; the law itself saturates at "
+                        "controller.force_limit, 1 kN: the lower one bounds the command)")
+    g.add_argument("--x-min", type=float, default=Limits.x_min, metavar="METRE",
+                   help=f"controller: latch a fault below this position [m] (default "
+                        f"{Limits.x_min:g})")
+    g.add_argument("--x-max", type=float, default=Limits.x_max, metavar="METRE",
+                   help=f"controller: latch a fault above this position [m] (default "
+                        f"{Limits.x_max:g})")
+    g.add_argument("--v-max", type=float, default=Limits.v_max, metavar="M_PER_S",
+                   help=f"controller: latch a fault above this |velocity| [m/s] (default "
+                        f"{Limits.v_max:g}); every limit lies inside the wire's +-4 m, "
+                        "+-4 m/s")
+    g.add_argument("--spin-us", type=float, default=None, metavar="US",
                    help="drive polls this long before each tick (default 200, 0 on 1 CPU)")
     g.add_argument("--pin-cpus", action="store_true", help="pin drive and controller to CPUs")
     g.add_argument("--rt-priority", type=int, default=0, metavar="P",
                    help="SCHED_FIFO priority of both nodes (root; default 0: normal)")
     g.add_argument("--start-delay", type=float, default=0.5, metavar="S",
-                   help="real time: from the drive's start to tick 0 (default 0.5)")
+                   help="real time: from the drive's start to tick 0, 0..60 s (default 0.5)")
     g.add_argument("--timeout", type=float, default=None, metavar="S",
-                   help="wall-clock limit of the run")
+                   help="wall-clock limit of the run (default: from the duration)")
     g.add_argument("--no-plot", dest="plot", action="store_false", help="skip trace.png")
+    g.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: on a terminal)")
     g.add_argument("--sentinel", action="store_true",
                    help="real time, root: stall sentinels (SCHED_FIFO 99, one per CPU) split "
                         "the misses into loop and platform ones; their wake-ups perturb a "
@@ -55,21 +83,16 @@ def add_hil_arguments(p: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> HilConfig:
     scenario = scenario_from_args(args)
-    check_out_dir(args.out)
+    check_out_dir(args.out, ("summary.json", "trace.csv", "trace.png", "timing.csv", LOG_FILE))
     try:
         limits = Limits(args.force_limit, args.x_min, args.x_max, args.v_max)
-    except ValueError as exc:
-        raise CliError(str(exc)) from None
-    if args.stale_cycles < 1 or args.cmd_timeout_cycles < 1:
-        raise CliError("--stale-cycles and --cmd-timeout-cycles must be >= 1")
-    try:
         overruns = tuple(parse_overrun(text) for text in args.overrun)
+        return HilConfig(scenario, args.mode, args.transport, args.channel, args.stale_cycles,
+                         args.cmd_timeout_cycles, limits, args.spin_us, args.timeout,
+                         args.pin_cpus, args.rt_priority, args.start_delay, args.plot,
+                         overruns=overruns, sentinel=args.sentinel)
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    return HilConfig(scenario, args.mode, args.transport, args.channel, args.stale_cycles,
-                     args.cmd_timeout_cycles, limits, args.spin_us, args.timeout,
-                     args.pin_cpus, args.rt_priority, args.start_delay, args.plot,
-                     overruns=overruns, sentinel=args.sentinel)
 
 
 def format_hil(m: HilSummary) -> str:
@@ -104,40 +127,51 @@ def format_faults(faults: FaultsInfo) -> str:
 
 def cmd_hil(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
+    bar = progress_for(args, f"HIL {cfg.mode} {cfg.scenario.task}/{cfg.scenario.controller} ")
     try:
-        result = run_hil(cfg, args.out, notice=lambda s: print(s, file=sys.stderr))
-    except (HilError, TransportError) as exc:
+        result = run_hil(cfg, args.out, notice=lambda s: print(s, file=sys.stderr),
+                         progress=bar)
+    except (HilStartError, TransportError) as exc:
         raise CliError(str(exc)) from None
+    except HilError as exc:
+        print(f"{PROG} hil: run failed: {exc}", file=sys.stderr)
+        print(f"{PROG} hil: {args.out}/summary.json says why; the nodes' files are beside it",
+              file=sys.stderr)
+        return EXIT_FAULTED
+    if bar is not None:
+        bar(1.0)
     if cfg.plot:
         title = scenario_title(result.summary.run) + f" (HIL {cfg.mode})"
-        plot_trace(result.trace, result.out / "trace.png", title)
+        plot_hil_trace(result.trace, result.out / "trace.png", title, result.drive,
+                       result.summary)
     if args.json:
         print(json_text(result.summary, indent=None))
     else:
         print(format_hil(result.summary))
         print(f"wrote {result.out}/: {LOG_FILE}, timing.csv, trace.csv, summary.json"
               + (", trace.png" if cfg.plot else ""))
-    return 0
+    return EXIT_FAULTED if result.summary.faulted else EXIT_OK
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("hil", help="HIL run: plant emulator and controller as CAN nodes",
                        description="Run one task with the drive emulator and the controller "
-                                   "as separate processes on a CAN bus.")
+                                   "as separate processes on a CAN bus.",
+                       epilog=EXIT_CODES_HELP)
     add_hil_arguments(p)
     p.set_defaults(func=cmd_hil)
 
 
 def main_hil(argv: Sequence[str] | None = None) -> int:
     """``friction-hil hil`` without the top-level parser; returns the exit code."""
-    p = argparse.ArgumentParser(prog=f"{PROG} hil")
+    p = argparse.ArgumentParser(prog=f"{PROG} hil", epilog=EXIT_CODES_HELP)
     add_hil_arguments(p)
     try:
         args = p.parse_args(argv)
     except SystemExit as exc:
-        return exc.code if isinstance(exc.code, int) else 2
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     try:
         return cmd_hil(args)
     except CliError as exc:
         print(f"{PROG} hil: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE

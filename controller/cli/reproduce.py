@@ -12,7 +12,7 @@ from controller.cli.errors import CliError
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from controller.analysis.reproduce import CASES, run_all, write_report
 
-    check_out_dir(args.out)
+    check_out_dir(args.out, ("report.md",))
     cases = tuple(c for c in CASES if not args.only or c.key in args.only)
     unknown = sorted(set(args.only or ()) - {c.key for c in CASES})
     if unknown:

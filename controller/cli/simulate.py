@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import argparse
 
-from controller.analysis.outputs import write_outputs
+from controller.analysis.outputs import OUTPUT_FILES, write_outputs
 from controller.bench.scenario import run_scenario
 from controller.bench.summary import RunSummary
 from controller.cli.args import check_out_dir
+from controller.cli.errors import CliError
 from controller.cli.progress import progress_for
 from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
 from controller.runtime.records import json_text
@@ -30,9 +31,12 @@ def format_summary(s: RunSummary) -> str:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
-    check_out_dir(args.out)
+    check_out_dir(args.out, OUTPUT_FILES)
     bar = progress_for(args, f"{scenario.task}/{scenario.controller} ")
-    trace, summary = run_scenario(scenario, progress=bar)
+    try:
+        trace, summary = run_scenario(scenario, progress=bar)
+    except ValueError as exc:  # e.g. a trace that would not fit in memory
+        raise CliError(str(exc)) from None
     paths = write_outputs(trace, summary, args.out) if args.out else {}
     if args.json:
         print(json_text(summary, indent=None))

@@ -15,7 +15,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     args.controller = "adaptive"
     scenario = scenario_from_args(args)
-    check_out_dir(args.out)
+    check_out_dir(args.out, ("sweep.csv", "sweep.png"))
     start = time.perf_counter()
     rows = run_sweep(scenario, args.gamma, args.pe_amplitude, args.pe_hz, args.workers)
     wall = time.perf_counter() - start

@@ -54,6 +54,7 @@ def c_structure(cls: type) -> type[ctypes.Structure]:
 CParams, CState, CInput, COutput = (c_structure(c) for c in (FcParams, FcState, FcInput,
                                                               FcOutput))
 _I64, _I32, _U32 = ctypes.c_int64, ctypes.c_int32, ctypes.c_uint32
+_I32_MIN, _I32_MAX = -(1 << 31), (1 << 31) - 1
 
 
 def build(build_dir: str | Path | None = None, targets: tuple[str, ...] = ("so",),
@@ -72,16 +73,37 @@ def build(build_dir: str | Path | None = None, targets: tuple[str, ...] = ("so",
     return out
 
 
+def word_range(ctype: type) -> tuple[int, int]:
+    """[min, max] of a ctypes integer type."""
+    bits = 8 * ctypes.sizeof(ctype)
+    signed = ctype(-1).value < 0
+    return (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if signed else (0, (1 << bits) - 1)
+
+
+def _checked_word(where: str, ctype: type, value: object) -> int:
+    lo, hi = word_range(ctype)
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ValueError(f"{where} = {value!r} does not fit {ctype.__name__} [{lo}, {hi}]; "
+                         "ctypes would wrap it silently")
+    return value
+
+
 def _to_struct(cls: type[ctypes.Structure], obj: object) -> Any:
+    """A C struct with the words of a `controller.fixed.step` dataclass, each checked to
+    fit its C type (ctypes itself truncates out-of-range ints without a word)."""
     c = cls()
-    for name, _ in cls._fields_:  # type: ignore[misc]
+    for name, ctype in cls._fields_:  # type: ignore[misc]
         value = getattr(obj, name)
+        where = f"fc_{cls.__name__[1:].lower()}_t.{name}"
         if isinstance(value, tuple):
             arr = getattr(c, name)
+            base = ctype._type_
+            if len(value) != len(arr):
+                raise ValueError(f"{where} has {len(value)} words, the C array {len(arr)}")
             for i, x in enumerate(value):
-                arr[i] = x
+                arr[i] = _checked_word(f"{where}[{i}]", base, x)
         else:
-            setattr(c, name, value)
+            setattr(c, name, _checked_word(where, ctype, value))
     return c
 
 
@@ -166,6 +188,10 @@ class CFixedCompensator:
 
     def step_raw(self, inputs: FcInput) -> FcOutput:
         i = self._in
+        for name in ("x", "v", "xd", "vd", "ad"):
+            value = getattr(inputs, name)
+            if type(value) is not int or not _I32_MIN <= value <= _I32_MAX:
+                _checked_word(f"fc_input_t.{name}", ctypes.c_int32, value)
         i.x, i.v, i.xd, i.vd, i.ad = inputs.x, inputs.v, inputs.xd, inputs.vd, inputs.ad
         self._step(ctypes.byref(self._p), ctypes.byref(self._s), ctypes.byref(i),
                    ctypes.byref(self._out))

@@ -7,6 +7,7 @@ arithmetic; the offline bench, the controller node and the analyses all build th
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -22,6 +23,8 @@ FIXED_CONTROLLERS: dict[str, Callable[..., Controller]] = {
     "adaptive": FixedAdaptiveCompensator,
 }
 ARITHMETIC = ("float", "fixed")
+#: A p.e. amplitude must stay inside the position range FEEDBACK carries (+-4 m).
+PE_AMPLITUDE_MAX = 4.0
 
 
 @dataclass(frozen=True)
@@ -37,6 +40,8 @@ class ControlSpec:
     arith: str = "float"  # "fixed": the controller's fixed-point twin (FIXED_CONTROLLERS)
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
+            raise ValueError(f"rate must be a finite number > 0 Hz, got {self.rate_hz!r}")
         if self.task not in TASKS:
             raise ValueError(f"unknown task {self.task!r}; known: {', '.join(TASKS)}")
         if self.controller not in CONTROLLERS:
@@ -47,6 +52,20 @@ class ControlSpec:
         if self.arith == "fixed" and self.controller not in FIXED_CONTROLLERS:
             raise ValueError(f"controller {self.controller!r} has no fixed-point twin; "
                              f"fixed arithmetic exists for {', '.join(FIXED_CONTROLLERS)}")
+        nyquist = self.rate_hz / 2.0
+        for j, tone in enumerate(self.pe):
+            if not tone.hz < nyquist:
+                raise ValueError(f"p.e. tone {j}: {tone.hz:g} Hz is not below the Nyquist "
+                                 f"rate of the loop ({nyquist:g} Hz at {self.rate_hz:g} Hz): "
+                                 "the controller would see an alias")
+            if not abs(tone.amplitude) < PE_AMPLITUDE_MAX:
+                raise ValueError(f"p.e. tone {j}: amplitude {tone.amplitude:g} m is not below "
+                                 f"{PE_AMPLITUDE_MAX:g} m, the position range FEEDBACK "
+                                 "carries")
+        try:  # gains, Lyapunov design, formats of the fixed twin: refused before any run
+            build_controller(self)
+        except ValueError as exc:
+            raise ValueError(f"controller {self.controller!r} ({self.arith}): {exc}") from None
 
     @property
     def dt(self) -> float:

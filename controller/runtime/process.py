@@ -9,12 +9,13 @@ import ctypes
 import ctypes.util
 import logging
 import os
+import resource
 import signal
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
-from controller.runtime.records import atomic_write_text, write_csv, write_json
+from controller.runtime.records import atomic_write_text
 
 log = logging.getLogger(__name__)
 
@@ -51,22 +52,13 @@ class Closable(Protocol):
 
 
 class NodeLoop(Protocol):
+    """What `run_node` drives: a node process' loop and its outputs."""
+
     def warm_up(self) -> None: ...
+    def open_record(self, path: Path | None) -> None: ...
     def run(self) -> None: ...
-    def write(self, record: Path | None, summary: Path | None) -> None: ...
-
-
-def write_outputs(record: Path | None, columns: Sequence[str], rows: Sequence[Sequence[Any]],
-                  summary: Path | None, summary_data: dict[str, object], rx: Any,
-                  logger: logging.Logger) -> None:
-    """A node's per-cycle record (CSV), its JSON summary, and its receive statistics logged
-    on the node's logger (`rx` is the node's `receiver.Receiver`)."""
-    if record is not None:
-        write_csv(record, columns, rows)
-    if summary is not None:
-        write_json(summary, summary_data)
-    for line in rx.summary_lines():
-        logger.info("%s", line)
+    def finish(self, summary: Path | None) -> None: ...
+    def exit_code(self) -> int: ...
 
 
 def tune_process(cpu: Sequence[int] | None = None, rt_priority: int = 0) -> None:
@@ -100,15 +92,26 @@ def install_signal_handlers(on_rearm: Callable[[], None]) -> None:
 def run_node(node: NodeLoop, bus: Closable, on_rearm: Callable[[], None],
              ready: Path | None, record: Path | None, summary: Path | None,
              cpu: Sequence[int] | None = None, rt_priority: int = 0) -> int:
-    """Tune, install signals, warm up, announce readiness, run; always write and close."""
+    """Tune, install signals, warm up, open the streamed record, announce readiness, run;
+    however the loop ends, finish the record and the summary and close the bus. Returns
+    the node's exit code (0: ran, 1: ran but faulted)."""
     tune_process(cpu, rt_priority)
     install_signal_handlers(on_rearm)
     node.warm_up()
+    node.open_record(record)
     try:
         if ready:
             atomic_write_text(ready, "ready\n")
         node.run()
     finally:
-        node.write(record, summary)
-        bus.shutdown()
-    return 0
+        try:
+            node.finish(summary)
+        finally:
+            bus.shutdown()
+    return node.exit_code()
+
+
+def cpu_times() -> tuple[float, float]:
+    """(user, system) CPU seconds of this process so far."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime, usage.ru_stime

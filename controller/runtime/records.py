@@ -188,3 +188,79 @@ def from_jsonable(tp: Any, data: Any) -> Any:
     if tp in (int, str, bool) and not isinstance(data, tp):
         raise ValueError(f"expected {tp.__name__}, got {data!r}")
     return data
+
+
+# --------------------------------------------------------------------------- streaming
+
+
+class RecordStream:
+    """A per-cycle record written while the run goes on, so an abnormal end loses at most
+    the last `flush_s` seconds of it.
+
+    Rows are queued with `add` (a list append: nothing else in a node's time-critical
+    path); `pump`, called where the node has slack (after its frame is out), formats the
+    queued rows and writes them out once `flush_s` has passed since the last write. The
+    file is ``<name>.part`` while it grows and is renamed to its name by `close` (a clean
+    end); after a kill the ``.part`` file holds every row up to the last write.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], columns: Sequence[str],
+                 flush_s: float = 1.0, clock: Callable[[], float] | None = None) -> None:
+        import time
+
+        self.path = Path(path)
+        self.part = self.path.with_name(self.path.name + ".part")
+        self.columns = tuple(columns)
+        self.flush_s = flush_s
+        self.clock = clock or time.monotonic
+        self.path.unlink(missing_ok=True)
+        self._fh = open(self.part, "w", newline="")  # noqa: SIM115 (closed by `close`)
+        self._fh.write(csv_text(self.columns, ()))
+        self._fh.flush()
+        self._queued: list[Sequence[object]] = []
+        self._text: list[str] = []
+        self._last = self.clock()
+        self.rows_written = 0
+        self.closed = False
+
+    def add(self, row: Sequence[object]) -> None:
+        self._queued.append(row)
+
+    def pump(self, limit: int = 8) -> None:
+        """Format up to `limit` queued rows; write out if `flush_s` has passed."""
+        n = min(limit, len(self._queued))
+        if n:
+            rows, self._queued = self._queued[:n], self._queued[n:]
+            self._text.extend(",".join(_fast_cell(v) for v in row) + "\n" for row in rows)
+        if self._text and self.clock() - self._last >= self.flush_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Format everything queued and write it to the file now."""
+        if self._queued:
+            self._text.extend(",".join(_fast_cell(v) for v in row) + "\n"
+                              for row in self._queued)
+            self._queued = []
+        if self._text:
+            self._fh.write("".join(self._text))
+            self.rows_written += len(self._text)
+            self._text = []
+        self._fh.flush()
+        self._last = self.clock()
+
+    def close(self) -> Path:
+        """Write the rest and rename ``.part`` to the record's name (a complete record)."""
+        if not self.closed:
+            self.flush()
+            os.fsync(self._fh.fileno())
+            self._fh.close()
+            os.replace(self.part, self.path)
+            self.closed = True
+        return self.path
+
+
+def _fast_cell(value: object) -> str:
+    """One CSV cell of a numeric record (the rows of the nodes: ints and floats)."""
+    if isinstance(value, float):
+        return repr(float(value))
+    return str(value)

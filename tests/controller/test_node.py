@@ -32,12 +32,14 @@ print(json.dumps({"rc": rc, "loaded": sorted(m for m in sys.modules
 @pytest.mark.parametrize("extra", [[], ["--arith", "fixed", "--pe", "0.01@2"]])
 def test_the_node_entry_point_loads_no_plant_scipy_or_matplotlib(extra: list[str]) -> None:
     """``python -m controller run`` in a fresh interpreter, until it exits idle: none of
-    the plant emulator, scipy or matplotlib is in sys.modules."""
+    the plant emulator, scipy or matplotlib is in sys.modules. (It exits 1, "ran but
+    faulted": no FEEDBACK came on the empty bus.)"""
     res = subprocess.run([sys.executable, "-c", PROBE, *extra], capture_output=True,
                          text=True, timeout=120, check=False)
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout.strip().splitlines()[-1])
-    assert out == {"rc": 0, "loaded": []}, res.stderr
+    assert out == {"rc": 1, "loaded": []}, res.stderr
+    assert "no valid FEEDBACK received" in res.stderr
 
 
 @pytest.mark.parametrize(("argv", "message"), [

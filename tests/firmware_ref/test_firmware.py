@@ -328,3 +328,21 @@ def test_fixed_params_roundtrip_through_the_c_struct(cstep: CStep) -> None:
     assert cstep.init(fp).phase == fp.pe_phase0
     golden = parse_vectors(VECTORS[0].read_text())
     assert cstep.init(golden.params) == golden.state
+
+
+@pytest.mark.parametrize(("field", "value"), [("x", 2**31), ("v", -(2**31) - 1),
+                                              ("ad", 2**40), ("xd", 1.5)])
+def test_ctypes_wrapper_refuses_words_its_c_type_cannot_hold(cstep: CStep, field: str,
+                                                             value: object) -> None:
+    """x = 2^31 used to wrap to -2^31 in the C struct (+1000 N in C, -1000 N in Python)."""
+    fp = fixed_params()
+    words = {"x": 0, "v": 0, "xd": 0, "vd": 0, "ad": 0, field: value}
+    inp = FcInput(**words)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=f"fc_input_t.{field} = .* does not fit c_int"):
+        cstep.step(fp, cstep.init(fp), inp)
+    comp = CFixedCompensator(step=cstep)
+    with pytest.raises(ValueError, match=f"fc_input_t.{field}"):
+        comp.step_raw(inp)
+    bad = dataclasses.replace(fp, pe_inc=(2**32, 0, 0, 0))
+    with pytest.raises(ValueError, match=r"fc_params_t.pe_inc\[0\] = 4294967296"):
+        cstep.init(bad)

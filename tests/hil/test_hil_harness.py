@@ -3,6 +3,7 @@ the offline bench's wire model (cheap checks, no bus needed for those)."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import signal
@@ -11,7 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from hil_helpers import alive_pids_mentioning, bitwise_equal, scenario
+from hil_helpers import REPORT, alive_pids_mentioning, bitwise_equal, scenario
 
 from controller.bench.closed_loop import TRACE_COLUMNS, WIRE_COLUMNS, WireModel, run_closed_loop
 from controller.bench.hil import HilConfig, HilError, Session, run_hil
@@ -47,14 +48,51 @@ def test_crashed_controller_is_reported_the_drive_goes_safe_and_nothing_is_left(
             time.sleep(0.05)
         for pid in alive_pids_mentioning(str(tmp_path / "controller.csv")):
             os.kill(pid, signal.SIGKILL)
+            killed_at.append(time.monotonic())
+
+    killed_at: list[float] = []
+    killer = threading.Thread(target=kill_controller, daemon=True)
+    killer.start()
+    with pytest.raises(HilError, match="controller was killed by SIGKILL"):
+        run_hil(cfg, tmp_path)
+    noticed = time.monotonic()
+    killer.join(10)
+    assert killed_at and noticed - killed_at[0] < 1.0 + 5.0  # seen in 1 s; stopping: 5 s
+    assert alive_pids_mentioning(str(tmp_path)) == []
+    assert "SAFE TORQUE OFF" in (tmp_path / "drive.log").read_text()
+    failed = json.loads((tmp_path / "summary.json").read_text())
+    assert failed["status"] == "failed" and "controller was killed" in failed["error"]
+
+
+def test_a_dead_controller_in_lockstep_stops_the_run_within_a_second(hil_env, tmp_path
+                                                                      ) -> None:
+    """Lockstep: the drive would wait 5 s per tick for a dead controller (safe stop after
+    about 50 s); the harness must see the death itself and say who died."""
+    s = scenario("--task", "ramp", "--duration", "600", "--rate", "1000")
+    cfg = HilConfig(s, "lockstep", hil_env.transport, plot=False, log_frames=False)
+    killed_at: list[float] = []
+
+    def kill_controller() -> None:
+        ctrl_log = tmp_path / "controller.log"
+        end = time.monotonic() + 300
+        while time.monotonic() < end and "drive reports mode RUN" not in \
+                (ctrl_log.read_text() if ctrl_log.exists() else ""):
+            time.sleep(0.05)
+        for pid in alive_pids_mentioning(str(tmp_path / "controller.csv")):
+            os.kill(pid, signal.SIGKILL)
+            killed_at.append(time.monotonic())
 
     killer = threading.Thread(target=kill_controller, daemon=True)
     killer.start()
-    with pytest.raises(HilError, match="controller exited with -9"):
+    with pytest.raises(HilError, match=r"controller was killed by SIGKILL \(exit code -9\)"):
         run_hil(cfg, tmp_path)
+    stopped = time.monotonic()
     killer.join(10)
+    assert killed_at
+    REPORT.append(f"lockstep, controller killed: run stopped {stopped - killed_at[0]:.2f} s "
+                  "after the kill (nodes stopped and files finished included)")
+    assert stopped - killed_at[0] < 1.0 + 5.0  # seen within 1 s, plus the nodes' stop grace
     assert alive_pids_mentioning(str(tmp_path)) == []
-    assert "SAFE TORQUE OFF" in (tmp_path / "drive.log").read_text()
 
 
 def test_a_frame_logger_that_cannot_finish_is_a_clear_error(hil_env, tmp_path) -> None:
@@ -72,7 +110,8 @@ def test_a_frame_logger_that_cannot_finish_is_a_clear_error(hil_env, tmp_path) -
 
 def test_cli_reports_bad_arguments(capsys) -> None:
     assert main_hil(["--task", "ramp", "--duration", "1", "--x-min", "1", "--x-max", "0"]) == 2
-    assert "bad limits" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "x_min 1.0 m must be below x_max 0.0 m" in err and "Limits(" not in err
     assert main_hil(["--task", "nope", "--duration", "1"]) == 2
 
 

@@ -317,3 +317,35 @@ def test_decode_can_message() -> None:
 
 
 # ---------------------------------------------------------------- alive counters
+
+
+# ------------------------------------------------------ codec edges (hardening probe)
+
+
+def test_can_fd_and_error_frames_are_not_classic_can() -> None:
+    """An FD frame with 8 valid bytes is still refused: the matrix is classic CAN."""
+    arb, data = _good_command()
+    with pytest.raises(frames.NotClassicCan, match="CAN FD"):
+        frames.decode_can(can.Message(arbitration_id=arb, data=data, is_fd=True,
+                                      is_extended_id=False))
+    with pytest.raises(frames.NotClassicCan, match="error frame"):
+        frames.decode_can(can.Message(arbitration_id=arb, is_error_frame=True,
+                                      is_extended_id=False))
+
+
+@given(st.floats(1e10, 1.7e308), st.sampled_from([1.0, -1.0]))
+def test_huge_finite_values_saturate_or_raise_the_codecs_own_error(mag: float,
+                                                                   sign: float) -> None:
+    value = sign * mag
+    frame = encode_feedback(Feedback(value, value, 1), saturate=True)
+    fb = decode(*frame)
+    assert isinstance(fb, Feedback)
+    assert fb.position == (POS.maximum if sign > 0 else POS.minimum)
+    with pytest.raises(OutOfRange):
+        encode_force_command(ForceCommand(value, 1, 1))
+
+
+@pytest.mark.parametrize("tick", [math.nan, 1.5, None, True])
+def test_a_counter_that_is_not_an_integer_is_out_of_range(tick: object) -> None:
+    with pytest.raises(OutOfRange, match="Tick must be an integer"):
+        encode_feedback(Feedback(0.0, 0.0, tick), saturate=True)  # type: ignore[arg-type]
