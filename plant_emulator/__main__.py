@@ -12,6 +12,7 @@ safe torque off.
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import logging
 import sys
 from pathlib import Path
@@ -24,18 +25,32 @@ from plant_emulator.node import DriveConfig, DriveNode
 from plant_emulator.params import VARIANTS, variant
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return f"friction-hil {version('friction-hil')} (plant emulator)"
+    except PackageNotFoundError:
+        return "friction-hil plant emulator (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m plant_emulator",
-                                description="Plant emulator (servo drive) CAN node.")
+                                description="Plant emulator (servo drive) CAN node.",
+                                epilog="exit codes: 0 ran, no fault; 1 ran but went to safe "
+                                       "torque off; 2 could not run (bad input, no bus)")
+    p.add_argument("--version", action="version", version=_version())
     add_bus_arguments(p)
-    p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
+    p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime",
+                   help="realtime: keep the tick schedule, hold the last command on a miss; "
+                        "lockstep: wait for each tick's command (deterministic)")
     p.add_argument("--rate", type=float, default=1000.0, metavar="HZ", help="tick rate")
     p.add_argument("--duration", type=float, required=True, metavar="S", help="run time [s]")
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="plant.NAME=VALUE", help="override a PlantParams field")
     p.add_argument("--variant", default="nominal", choices=list(VARIANTS))
-    p.add_argument("--cmd-timeout-cycles", type=int, default=10, metavar="N",
-                   help="cycles without a valid FORCE_CMD before safe torque off")
+    p.add_argument("--cmd-timeout-cycles", type=int, default=10, metavar="CYCLES",
+                   help="cycles without a valid FORCE_CMD before safe torque off (default 10)")
     p.add_argument("--spin-us", type=float, default=200.0,
                    help="poll instead of sleeping this long before each tick (0: sleep)")
     p.add_argument("--lockstep-timeout", type=float, default=5.0, metavar="S",
@@ -46,12 +61,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary", type=Path, metavar="FILE", help="run summary (JSON)")
     p.add_argument("--ready", type=Path, metavar="FILE",
                    help="create FILE once the bus is open (for a harness)")
-    p.add_argument("--cpu", type=int, action="append", metavar="N", help="pin to CPU N")
+    p.add_argument("--cpu", type=int, action="append", metavar="CPU",
+                     help="pin to this CPU (repeatable)")
     p.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority (root)")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    faulthandler.enable()  # a hung drive dumps its threads' stacks on SIGABRT (the harness)
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -163,7 +164,8 @@ def run_compare(task: str, pe: tuple[Tone, ...] = (), duration: float = 50.0, *,
                 out_dir: str | Path | None = None,
                 sweep: bool = False, sweep_duration: float | None = None,
                 theta_fracs: tuple[int, ...] = (40, 32, 28, 24, 20, 16),
-                vel_fracs: tuple[int, ...] = (21, 18, 16, 14, 12, 10)) -> dict[str, object]:
+                vel_fracs: tuple[int, ...] = (21, 18, 16, 14, 12, 10),
+                progress: Callable[[float], None] | None = None) -> dict[str, object]:
     """Float vs fixed on one task: closed-loop tracking, shadow force difference and its
     budget, estimates; optional word-length sweep; writes compare.png / compare.json to
     `out_dir` if given. Returns the JSON-ready summary."""
@@ -203,7 +205,7 @@ def run_compare(task: str, pe: tuple[Tone, ...] = (), duration: float = 50.0, *,
     if sweep:
         summary["sweep"] = word_length_sweep(task, pe, sweep_duration or duration, p, plant,
                                              dt, theta_fracs, vel_fracs,
-                                             rms_float=m_f["rms_error_m"])
+                                             rms_float=m_f["rms_error_m"], progress=progress)
     summary["wall_time_s"] = time.perf_counter() - t0
     if out_dir is not None:
         out = Path(out_dir)
@@ -248,7 +250,8 @@ def word_length_sweep(task: str, pe: tuple[Tone, ...], duration: float,
                       plant: PlantParams | None = None, dt: float = 1e-3,
                       theta_fracs: tuple[int, ...] = (40, 32, 28, 24, 20, 16),
                       vel_fracs: tuple[int, ...] = (21, 18, 16, 14, 12, 10),
-                      rms_float: float | None = None) -> dict[str, object]:
+                      rms_float: float | None = None,
+                      progress: Callable[[float], None] | None = None) -> dict[str, object]:
     """Fraction bits of theta_hat and of the velocity word, one at a time (the other at
     its default), each in closed loop with its float shadow.
 
@@ -264,6 +267,7 @@ def word_length_sweep(task: str, pe: tuple[Tone, ...], duration: float,
         rms_float = summarize(run_float(task, pe, duration, p, plant, dt)).rms_error_m
     fp = fixed_params(p, dt, pe)
     result: dict[str, object] = {"duration_s": duration, "rms_error_float_m": rms_float}
+    n_runs, done = len(theta_fracs) + len(vel_fracs), 0
     for kind, widths in (("theta_frac", theta_fracs), ("vel_frac", vel_fracs)):
         rows = []
         for bits in widths:
@@ -290,6 +294,9 @@ def word_length_sweep(task: str, pe: tuple[Tone, ...], duration: float,
             if kind == "theta_frac":
                 row["lost_increment_share"] = lost_increment_share(rec, p, dt, bits)
             rows.append(row)
+            done += 1
+            if progress is not None:
+                progress(done / n_runs)
         bad = [r["bits"] for r in rows if not (r["within_envelope"] and r["tracking_ok"])]
         result[kind] = {"rows": rows, "degrades_at": max(bad) if bad else None}  # type: ignore[type-var]
     return result

@@ -23,6 +23,7 @@ condition (i) and the lower bound on the required p.e. level are computable a pr
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -224,7 +225,8 @@ def decay_rate(a: np.ndarray) -> float:
     return float(-np.max(np.linalg.eigvals(a).real))
 
 
-def best_rate_ratio(a: np.ndarray, starts: int = 8, seed: int = 0) -> float:
+def best_rate_ratio(a: np.ndarray, starts: int = 8, seed: int = 0,
+                    progress: Callable[[float], None] | None = None) -> float:
     """Numerical sup over Q > 0 of lambda_Qmin / lambda_Pmax (<= 2 alpha(A)).
 
     Searched over P = L L^T directly (Q = -(A^T P + P A)); a lower bound of the sup.
@@ -247,6 +249,8 @@ def best_rate_ratio(a: np.ndarray, starts: int = 8, seed: int = 0) -> float:
         r = minimize(neg_ratio, x, method="Nelder-Mead",
                      options={"maxiter": 20000, "xatol": 1e-10, "fatol": 1e-12})
         best = max(best, -float(r.fun))
+        if progress is not None:
+            progress((k + 1) / starts)
     return best
 
 
@@ -326,7 +330,8 @@ class Section46Report:
 
 def section_4_6_report(design: LyapunovDesign, alpha0: float, alpha1: float, sigma0: float,
                        sigma1: float, v0: float, vc: float, v_d_max: float, v_max: float,
-                       vdot_max: float, z0: float = 0.0) -> Section46Report:
+                       vdot_max: float, z0: float = 0.0,
+                       progress: Callable[[float], None] | None = None) -> Section46Report:
     """Evaluate conditions (i), (ii) lower bound and step 1 of theorem 4.6.1.
 
     eps0_required_bounded_only drops the Lipschitz part (d_max = 0) and uses the best
@@ -334,7 +339,7 @@ def section_4_6_report(design: LyapunovDesign, alpha0: float, alpha1: float, sig
     """
     b = disturbance_bounds(alpha0, alpha1, sigma0, sigma1, vc, z0)
     m = lyapunov_margins(design, b.d_max)
-    best = best_rate_ratio(design.a)
+    best = best_rate_ratio(design.a, progress=progress)
     vp = v_prime_max(b, v_d_max)
     fp = f_p_min(v_max, v0, vc)
     return Section46Report(

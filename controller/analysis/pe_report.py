@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -54,7 +55,8 @@ def pe_of_trace(t: np.ndarray, v: np.ndarray, delta0: float, eps0: float,
 
 
 def design_report(task_name: str, tones: tuple[Tone, ...], params: ControllerParams,
-                  plant: PlantParams) -> dict[str, object]:
+                  plant: PlantParams, progress: Callable[[float], None] | None = None
+                  ) -> dict[str, object]:
     """Theorem 4.6.1's computable quantities for one task (desired-trajectory bounds)."""
     ref = Reference(task(task_name), PersistentExcitation(tones))
     ts = np.arange(0.0, 60.0, 1e-3)
@@ -64,7 +66,7 @@ def design_report(task_name: str, tones: tuple[Tone, ...], params: ControllerPar
     d = design(params.kp, params.kd, params.ki, params.q_diag)
     r = section_4_6_report(d, plant.alpha0, plant.alpha1, plant.sigma0, plant.sigma1,
                            params.v0, params.vc, v_d_max=vd_max, v_max=vd_max,
-                           vdot_max=ad_max)
+                           vdot_max=ad_max, progress=progress)
     out: dict[str, object] = {"task": task_name, "vd_max": vd_max, "ad_max": ad_max,
                               "feasible": r.feasible}
     for f in dataclasses.fields(r):

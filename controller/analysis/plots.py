@@ -29,11 +29,16 @@ ESTIMATES = (("b_hat", r"$\hat b$ [N s/m]", "b"),
 
 def plot_trace(trace: Trace, path: str | Path, title: str = "",
                truth: PlantParams | None = None, hil: HilMarks | None = None) -> Path:
-    """Render `trace` to a PNG at `path` (10 x 8 in, 120 dpi); returns the path.
+    """Render `trace` to a PNG at `path` (10 x 8 in, 120 dpi); returns the path."""
+    return save_figure(trace_figure(trace, truth, hil), path, title)
 
-    `truth`: the plant's parameters, drawn as dashed lines in the estimates panel (the
-    values the estimates would reach if the plant were the estimator's model). `hil`: the
-    force the drive applied, its late ticks and the faults of a HIL run."""
+
+def trace_figure(trace: Trace, truth: PlantParams | None = None,
+                 hil: HilMarks | None = None) -> Figure:
+    """The trace's panels. `truth`: the plant's parameters, drawn as dashed lines in the
+    estimates panel (the values the estimates would reach if the plant were the
+    estimator's model). `hil`: the force the drive applied, its late ticks and the faults
+    of a HIL run."""
     t = trace["t"]
     x, xd, xd_nom = trace["x"], trace["xd"], trace["xd_nom"]
     has_theta = all(name in trace.columns for name, _, _ in ESTIMATES)
@@ -91,7 +96,7 @@ def plot_trace(trace: Trace, path: str | Path, title: str = "",
     for ax in axes:
         ax.grid(True, alpha=0.3)
     ax_u.set_xlim(t[0], t[-1] + trace.dt)
-    return save_figure(fig, path, title)
+    return fig
 
 
 @dataclass(frozen=True)

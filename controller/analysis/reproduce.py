@@ -16,7 +16,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -287,16 +288,26 @@ def run_case(case: Case, out_dir: str | None = None) -> Outcome:
 
 
 def run_all(cases: tuple[Case, ...] = CASES, out_dir: str | Path | None = None,
-            workers: int | None = None) -> list[Outcome]:
-    """All cases, in parallel over cores (longest first for a balanced pool)."""
+            workers: int | None = None,
+            progress: Callable[[float], None] | None = None) -> list[Outcome]:
+    """All cases, in parallel over cores (longest first for a balanced pool); `progress`
+    gets the share of the simulated seconds done as each case finishes."""
     out = str(out_dir) if out_dir is not None else None
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
     order = sorted(range(len(cases)), key=lambda i: -cases[i].scenario.duration)
+    total = sum(c.scenario.duration for c in cases)
     n = workers or os.cpu_count() or 1
+    by_index: dict[int, Outcome] = {}
     with ProcessPoolExecutor(max_workers=n) as pool:
-        results = list(pool.map(run_case, [cases[i] for i in order], [out] * len(cases)))
-    by_index = dict(zip(order, results, strict=True))
+        futures = {pool.submit(run_case, cases[i], out): i for i in order}
+        done = 0.0
+        for fut in as_completed(futures):
+            i = futures[fut]
+            by_index[i] = fut.result()
+            done += cases[i].scenario.duration
+            if progress is not None:
+                progress(done / total)
     return [by_index[i] for i in range(len(cases))]
 
 
@@ -312,7 +323,8 @@ def write_report(outcomes: list[Outcome], out_dir: str | Path, wall_s: float) ->
         "",
         f"{len(outcomes)} cases, {wall_s:.0f} s wall time. Errors are to the nominal "
         "trajectory (without p.e.) over the second half of each run; 'about X' is read as "
-        "[X/2, 2X]. Plots: `<case>.png`.",
+        "[X/2, 2X]. Plots: `<case>.png`. The thesis' model, tasks and claims are restated "
+        "in docs/thesis.md of friction-hil.",
         "",
         "| case | thesis figure | thesis | ours | verdict |",
         "|---|---|---|---|---|",

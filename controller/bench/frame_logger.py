@@ -93,16 +93,20 @@ def log_frames(bus: can.BusABC, out: Path, summary: Path | None = None,
         last[0] = time.monotonic()
 
     started = time.monotonic()
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    # The handler only sets a flag: threading.Event.set() from a signal handler deadlocks
+    # when the signal lands while the main thread holds the event's lock in wait() (a
+    # logger hung that way, silent, until the harness killed it).
+    stopping: list[int] = []
+    signal.signal(signal.SIGTERM, lambda signum, _frame: stopping.append(signum))
+    signal.signal(signal.SIGINT, lambda signum, _frame: stopping.append(signum))
     notifier = can.Notifier(bus, [writer, count], timeout=0.05)
     try:
         if ready:
             atomic_write_text(ready, "ready\n")
         checkpoint = getattr(writer, "checkpoint", None)
         next_checkpoint = time.monotonic() + CHECKPOINT_S
-        while not stop.wait(0.2):
+        while not stopping:
+            time.sleep(0.1)
             if notifier.exception is not None:
                 break
             if checkpoint is not None and time.monotonic() >= next_checkpoint:

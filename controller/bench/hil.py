@@ -144,12 +144,16 @@ class Child:
             time.sleep(0.01)
 
     def stop(self, grace: float = 5.0) -> int:
-        """SIGTERM, wait `grace` s, then SIGKILL; returns the exit code."""
+        """SIGTERM, wait `grace` s, then SIGABRT (the node's faulthandler writes every
+        thread's stack into its log: why it hung) and SIGKILL; returns the exit code."""
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
             try:
                 self.proc.wait(grace)
             except subprocess.TimeoutExpired:
+                self.proc.send_signal(signal.SIGABRT)
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    self.proc.wait(2.0)
                 self.proc.kill()
                 self.proc.wait()
         return self.proc.returncode
@@ -205,7 +209,8 @@ class Session:
         if self.logger is None or self.logger_rc == 0:
             return
         how = (f"killed after the {self.logger_grace:g} s stop grace"
-               if self.logger_rc == -signal.SIGKILL else f"exit code {self.logger_rc}")
+               if self.logger_rc in (-signal.SIGKILL, -signal.SIGABRT)
+               else f"exit code {self.logger_rc}")
         raise HilError(f"the frame logger did not finish ({how}): {self.out / LOG_FILE} may "
                        f"be incomplete\n{self.logger.log_tail()}")
 

@@ -30,6 +30,7 @@ def summarize(trace: Trace, vc: float = 1e-4) -> Metrics:
         stick_fraction=float(np.mean(np.abs(trace["v"][h]) < vc)),
         max_abs_force_n=float(np.max(np.abs(u[h]))),
         peak_force_n=float(np.max(np.abs(u))),
+        rms_error_cmd_m=float(np.sqrt(np.mean((trace["xd"][h] - trace["x"][h]) ** 2))),
     )
 
 

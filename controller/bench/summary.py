@@ -25,7 +25,9 @@ from plant_emulator.params import PlantParams
 @dataclass(frozen=True)
 class Metrics:
     """Figures of merit over the second half of a run (after transients): error to the
-    nominal trajectory (without p.e.), share of samples stuck (|v| < vc), force level."""
+    nominal trajectory (without p.e., as the thesis' figures), share of samples stuck
+    (|v| < vc), force level, and the error to the commanded trajectory (p.e. included:
+    what the loop was asked to follow)."""
 
     duration_s: float
     max_abs_error_m: float
@@ -33,6 +35,7 @@ class Metrics:
     stick_fraction: float
     max_abs_force_n: float
     peak_force_n: float  # over the whole run
+    rms_error_cmd_m: float = float("nan")  # to xd, the nominal trajectory plus the p.e.
 
 
 @dataclass(frozen=True)

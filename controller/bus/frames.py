@@ -245,6 +245,16 @@ def _check_layout(db: Database) -> None:
         flags = {s.name: s.start for s in msg.signals if s.name.startswith("Flt_")}
         if flags != expected_flags:
             raise ValueError(f"{name}: Flt_* signals differ from frames.Fault")
+        for flag in Fault:
+            choices = msg.get_signal_by_name(_fault_signal(flag)).choices or {}
+            if {k: str(v) for k, v in dict(choices).items()} != {0: "ok",
+                                                                 1: (flag.name or "").lower()}:
+                raise ValueError(f"{name}.{_fault_signal(flag)}: VAL_ table must be "
+                                 f"0 \"ok\" 1 \"{(flag.name or '').lower()}\"")
+    for attribute, value in (("BusType", "CAN"), ("Baudrate", 1_000_000)):
+        if db.dbc is None or attribute not in db.dbc.attributes or \
+                db.dbc.attributes[attribute].value != value:
+            raise ValueError(f"the DBC must declare {attribute} = {value!r}")
     page = db.get_message_by_name(_TELEMETRY).get_signal_by_name("Page")
     if dict(page.choices or {}) != {t.value: t.name for t in TelemetryItem}:
         raise ValueError(f"{_TELEMETRY}.Page VAL_ table differs from frames.TelemetryItem")

@@ -8,6 +8,7 @@ import math
 from controller.analysis.compare import pe_text, run_compare
 from controller.cli.args import check_out_dir
 from controller.cli.errors import CliError
+from controller.cli.progress import add_progress_argument, progress_for
 from controller.fixed.registry import ControlSpec
 from controller.law.reference import TASKS, Tone
 from controller.runtime.records import json_text
@@ -73,6 +74,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                    help="duration of each sweep run (default: --duration)")
     p.add_argument("--out", metavar="DIR", help="write compare.png and compare.json")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_progress_argument(p)
     p.set_defaults(func=cmd_compare)
 
 
@@ -87,7 +89,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
         ControlSpec(args.task, "adaptive", args.rate, tones, arith="fixed")  # validates
         summary = run_compare(args.task, tones, args.duration, dt=1.0 / args.rate,
                               c_step=args.c_step, out_dir=args.out, sweep=args.sweep,
-                              sweep_duration=args.sweep_duration)
+                              sweep_duration=args.sweep_duration,
+                              progress=progress_for(args, "word-length sweep ")
+                              if args.sweep else None)
     except (ValueError, RuntimeError) as exc:
         raise CliError(str(exc)) from None
     print(json_text(summary, indent=None) if args.json else format_compare(summary))

@@ -26,3 +26,14 @@ EXIT_CODES_HELP = ("exit codes: 0 ran, no fault; 1 ran but faulted (latched cont
 
 class CliError(Exception):
     """Bad command-line input: reported as one line on stderr, exit code 2."""
+
+
+def version() -> str:
+    """The installed package's version (``friction-hil X.Y.Z``)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as dist_version
+
+    try:
+        return f"{PROG} {dist_version(PROG)}"
+    except PackageNotFoundError:
+        return f"{PROG} (not installed: run from a source tree)"

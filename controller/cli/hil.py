@@ -20,7 +20,7 @@ from controller.cli.errors import (
     PROG,
     CliError,
 )
-from controller.cli.progress import progress_for
+from controller.cli.progress import add_progress_argument, progress_for
 from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
 from controller.node import Limits, parse_overrun
 from controller.runtime.records import json_text
@@ -70,8 +70,7 @@ def add_hil_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--timeout", type=float, default=None, metavar="S",
                    help="wall-clock limit of the run (default: from the duration)")
     g.add_argument("--no-plot", dest="plot", action="store_false", help="skip trace.png")
-    g.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="progress bar on stderr (default: on a terminal)")
+    add_progress_argument(g)  # type: ignore[arg-type]
     g.add_argument("--sentinel", action="store_true",
                    help="real time, root: stall sentinels (SCHED_FIFO 99, one per CPU) split "
                         "the misses into loop and platform ones; their wake-ups perturb a "

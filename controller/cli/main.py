@@ -12,7 +12,7 @@ import argparse
 import sys
 
 from controller.cli import compare, hil, pe, reproduce, simulate, sweep
-from controller.cli.errors import EXIT_USAGE, PROG, CliError
+from controller.cli.errors import EXIT_CODES_HELP, EXIT_USAGE, PROG, CliError, version
 
 #: Subcommand modules, in help order.
 COMMANDS = (simulate, compare, reproduce, sweep, pe, hil)
@@ -20,7 +20,9 @@ COMMANDS = (simulate, compare, reproduce, sweep, pe, hil)
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog=PROG, description="Adaptive friction compensation (Misovec 1997) and CAN HIL.")
+        prog=PROG, description="Adaptive friction compensation (Misovec 1997) and CAN HIL.",
+        epilog=EXIT_CODES_HELP)
+    parser.add_argument("--version", action="version", version=version())
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module in COMMANDS:
         module.add_subparser(sub)

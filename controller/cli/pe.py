@@ -7,6 +7,7 @@ import argparse
 
 from controller.cli.args import parse_tones
 from controller.cli.errors import CliError
+from controller.cli.progress import add_progress_argument, progress_for
 from controller.law.params import ControllerParams
 from controller.law.reference import TASKS
 from controller.runtime.records import json_text
@@ -26,7 +27,8 @@ def cmd_pe(args: argparse.Namespace) -> int:
             raise CliError(str(exc)) from None
     if args.design:
         out["section_4_6"] = design_report(args.design, parse_tones(args.pe), params,
-                                           variant("nominal"))
+                                           variant("nominal"),
+                                           progress_for(args, "section 4.6 design "))
     if not out:
         raise CliError("give a TRACE.csv and/or --design TASK")
     if args.json:
@@ -67,4 +69,5 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pe", action="append", default=[], metavar="AMP@HZ",
                    help="p.e. tones of the design task")
     p.add_argument("--json", action="store_true")
+    add_progress_argument(p)
     p.set_defaults(func=cmd_pe)

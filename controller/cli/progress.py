@@ -26,8 +26,10 @@ class ProgressBar:
         self.drawn = False
 
     def _worth_showing(self, frac: float, elapsed: float) -> bool:
-        if frac >= 1.0 or elapsed < self.delay:
+        if elapsed < self.delay:
             return False
+        if frac >= 1.0:  # nothing drawn yet: the final line, if the run was long enough
+            return elapsed >= self.min_total
         projected = elapsed / frac if frac > 0 else math.inf
         return max(projected, elapsed) >= self.min_total
 
@@ -59,3 +61,10 @@ def progress_for(args: argparse.Namespace, label: str) -> ProgressBar | None:
     if args.progress:
         return ProgressBar(sys.stderr, label, delay=0.0, min_total=0.0)
     return ProgressBar(sys.stderr, label)
+
+
+def add_progress_argument(p: argparse.ArgumentParser) -> None:
+    """``--progress`` / ``--no-progress`` (default: on a terminal, for runs over ~2 s)."""
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="force / suppress the stderr progress bar (default: on a terminal, "
+                        "for runs longer than 2 s)")

@@ -7,6 +7,7 @@ import time
 
 from controller.cli.args import check_out_dir
 from controller.cli.errors import CliError
+from controller.cli.progress import add_progress_argument, progress_for
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
@@ -19,7 +20,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         raise CliError(f"--only: unknown case(s) {', '.join(unknown)}; known: "
                        f"{', '.join(c.key for c in CASES)}")
     start = time.perf_counter()
-    outcomes = run_all(cases, args.out, args.workers)
+    outcomes = run_all(cases, args.out, args.workers,
+                       progress_for(args, f"reproduce {len(cases)} cases "))
     wall = time.perf_counter() - start
     report = write_report(outcomes, args.out, wall)
     width = max(len(o.case.key) for o in outcomes)
@@ -37,4 +39,5 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="out/reproduce", metavar="DIR")
     p.add_argument("--only", nargs="*", metavar="CASE", help="run only these cases")
     p.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
+    add_progress_argument(p)
     p.set_defaults(func=cmd_reproduce)

@@ -50,7 +50,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     run.add_argument("--log", type=Path, metavar="FILE", help="per-cycle record (CSV)")
     run.add_argument("--summary", type=Path, metavar="FILE", help="run summary (JSON)")
     run.add_argument("--ready", type=Path, metavar="FILE", help="create FILE once listening")
-    run.add_argument("--cpu", type=int, action="append", metavar="N", help="pin to CPU N")
+    run.add_argument("--cpu", type=int, action="append", metavar="CPU",
+                     help="pin to this CPU (repeatable)")
     run.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority (root)")
     run.add_argument("--overrun", action="append", default=[], metavar="TICK:US",
                      help="timing fault for tests: busy-wait US microseconds before "

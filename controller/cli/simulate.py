@@ -9,7 +9,7 @@ from controller.bench.scenario import run_scenario
 from controller.bench.summary import RunSummary
 from controller.cli.args import check_out_dir
 from controller.cli.errors import CliError
-from controller.cli.progress import progress_for
+from controller.cli.progress import add_progress_argument, progress_for
 from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
 from controller.runtime.records import json_text
 
@@ -55,7 +55,5 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="DIR", help="write trace.csv, trace.png, summary.json")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object (the summary) on stdout")
-    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="force / suppress the stderr progress bar (default: on a TTY, "
-                        "for runs longer than 2 s)")
+    add_progress_argument(p)
     p.set_defaults(func=cmd_simulate)

@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from controller.cli.args import check_out_dir, float_list
+from controller.cli.progress import add_progress_argument, progress_for
 from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
 
 
@@ -17,7 +18,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     check_out_dir(args.out, ("sweep.csv", "sweep.png"))
     start = time.perf_counter()
-    rows = run_sweep(scenario, args.gamma, args.pe_amplitude, args.pe_hz, args.workers)
+    rows = run_sweep(scenario, args.gamma, args.pe_amplitude, args.pe_hz, args.workers,
+                     progress_for(args, "sweep "))
     wall = time.perf_counter() - start
     table, image = write_sweep(rows, args.gamma, args.pe_amplitude, Path(args.out),
                                f"adaptive, task {scenario.task}, p.e. at {args.pe_hz:g} Hz, "
@@ -45,4 +47,5 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pe-hz", type=float, default=2.0, help="p.e. frequency [Hz]")
     p.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
     p.add_argument("--out", default="out/sweep", metavar="DIR")
+    add_progress_argument(p)
     p.set_defaults(func=cmd_sweep)

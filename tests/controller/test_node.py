@@ -58,3 +58,209 @@ def test_overrun_spec_parses_and_names_bad_input() -> None:
     for bad in ("120", "a:1", "1:2:3", "-1:100", "5:0"):
         with pytest.raises(ValueError, match="overrun"):
             parse_overrun(bad)
+
+
+# ------------------------------------------------------------ the node on a virtual bus
+
+import itertools  # noqa: E402
+import threading  # noqa: E402
+
+import can  # noqa: E402
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from controller.bus import frames  # noqa: E402
+from controller.fixed.registry import ControlSpec  # noqa: E402
+from controller.node import ControllerNode, NodeConfig  # noqa: E402
+from controller.runtime.process import Stop  # noqa: E402
+
+_CHANNELS = itertools.count()
+PERIOD_NS = 1_000_000
+
+
+class Wire:
+    """A ControllerNode on python-can's in-process virtual bus, and a probe on it."""
+
+    def __init__(self, **cfg: object) -> None:
+        channel = f"node-test-{next(_CHANNELS)}"
+        self.bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        self.probe = can.Bus(interface="virtual", channel=channel)
+        spec = ControlSpec("ramp", "pid", 1000.0)
+        self.node = ControllerNode(self.bus, NodeConfig(spec, **cfg))  # type: ignore[arg-type]
+        self.t0 = 0
+
+    def close(self) -> None:
+        self.bus.shutdown()
+        self.probe.shutdown()
+
+    def feedback(self, tick: int, at: int, x: float = 0.0) -> None:
+        frame = frames.encode_feedback(frames.Feedback(x, 0.0, tick % 256))
+        msg = can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
+                          is_extended_id=False)
+        self.node.on_message(msg, self.t0 + at * PERIOD_NS)
+
+    def status(self, mode: frames.Mode, tick: int = 0) -> None:
+        frame = frames.encode_status(frames.Status("DRIVE", mode, frames.Fault(0), tick,
+                                                   self.node.rx.stats.received % 16))
+        self.node.on_message(can.Message(arbitration_id=frame.arbitration_id,
+                                         data=frame.data, is_extended_id=False), 0)
+
+    def sent(self) -> list[frames.AnyFrame]:
+        out = []
+        msg = self.probe.recv(0.05)
+        while msg is not None:
+            out.append(frames.decode_can(msg))
+            msg = self.probe.recv(0.0)
+        return out
+
+
+@st.composite
+def delivered_ticks(draw: st.DrawFn) -> list[int]:
+    """The drive's ticks as they arrive: in order with skips (up to 20 lost frames), with
+    duplicates, replays of a frame up to 127 ticks behind the newest and adjacent swaps;
+    across the 8-bit wrap. (128 or more behind is, on an 8-bit counter, a frame ahead.)"""
+    start = draw(st.integers(0, 600))
+    steps = draw(st.lists(st.integers(1, 21), min_size=20, max_size=120))
+    true = list(itertools.accumulate(steps, initial=start))
+    out: list[int] = []
+    swappable = False  # the last frame delivered is the previous tick, sent once
+    for t in true:
+        op = draw(st.sampled_from(["plain", "plain", "dup", "replay", "swap"]))
+        if op == "swap" and swappable:
+            out.insert(len(out) - 1, t)  # this tick overtakes the previous one
+            swappable = False
+            continue
+        out.append(t)
+        swappable = op in ("plain", "swap")
+        if op == "dup":
+            out.append(t)
+        elif op == "replay":
+            newest = max(out)
+            older = [u for u in out if newest - 127 <= u < newest]
+            if older:
+                out.append(draw(st.sampled_from(older)))
+    return out
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(delivered_ticks())
+def test_the_controllers_tick_is_always_the_drives(ticks: list[int]) -> None:
+    """Late, replayed, duplicated, reordered FEEDBACK is rejected and counted, never taken
+    for a jump forward: every command echoes the tick of the newest frame, and the
+    controller's tick is the drive's (the probe that found it: ticks 0..101, then 100 made
+    the tick jump 256 forward and the reference with it)."""
+    w = Wire()
+    offset = ticks[0] - ticks[0] % 256  # the node starts from the residue it first sees
+    try:
+        newest, rejected = None, 0
+        for i, t in enumerate(ticks):
+            w.feedback(t, at=i)
+            if newest is None or t > newest:
+                newest = t
+            else:
+                rejected += 1
+            assert w.node.tick == newest - offset
+        commands = [f for f in w.sent() if isinstance(f, frames.ForceCommand)]
+        accepted = [t for i, t in enumerate(ticks) if t > max(ticks[:i], default=-1)]
+        assert [c.tick for c in commands] == [t % 256 for t in accepted]
+        assert w.node.rx.stats.rejected_total == rejected
+        assert len(w.node.rows) == len(accepted)
+    finally:
+        w.close()
+
+
+def test_a_replayed_frame_does_not_move_the_reference() -> None:
+    """The probe's sequence: ticks 0..101, then 100 again."""
+    w = Wire()
+    try:
+        for k in range(102):
+            w.feedback(k, at=k)
+        row = w.node.rows[-1]
+        w.feedback(100, at=102)
+        w.feedback(102, at=103)
+        assert w.node.tick == 102 and len(w.node.rows) == 103
+        assert w.node.rows[-1][0] == 102 and w.node.rows[-2] is row
+        assert w.node.rx.stats.rejected == {"Older": 1}
+    finally:
+        w.close()
+
+
+def test_after_a_long_silence_the_wall_clock_gives_the_tick() -> None:
+    """300 periods without FEEDBACK (its 8-bit tick is ambiguous then): the tick is the
+    one the wall clock expects, not 300 - 256."""
+    w = Wire(stale_cycles=10)
+    try:
+        for k in range(10):
+            w.feedback(k, at=k)
+        w.feedback(309, at=309)
+        assert w.node.tick == 309
+    finally:
+        w.close()
+
+
+def test_the_drives_safe_stop_latches_a_fault_with_the_law_frozen() -> None:
+    w = Wire()
+    try:
+        for k in range(20):
+            w.feedback(k, at=k, x=-0.01)
+        w.status(frames.Mode.RUN)
+        assert not w.node.latched
+        integral = w.node.law.controller.integral  # type: ignore[attr-defined]
+        w.status(frames.Mode.SAFE_STOP, tick=20)
+        assert w.node.latched is frames.Fault.PEER_FAULT and w.node.mode is frames.Mode.FAULT
+        for k in range(20, 40):
+            w.feedback(k, at=k, x=-0.01)
+        assert w.node.law.controller.integral == integral  # type: ignore[attr-defined]
+        commands = [f for f in w.sent() if isinstance(f, frames.ForceCommand)]
+        assert all(c.force == 0.0 for c in commands[20:]) and commands[19].force != 0.0
+        w.node.rearm()
+        assert w.node.law.controller.integral == 0.0  # type: ignore[attr-defined]
+        w.feedback(40, at=40, x=-0.01)
+        assert not w.node.latched
+        w.status(frames.Mode.FAULT, tick=40)  # the cause is still there: latched again
+        assert w.node.latched is frames.Fault.PEER_FAULT
+        events = [(e.fault, e.tick) for e in w.node.fault_events]
+        assert events == [("PEER_FAULT", 19), ("PEER_FAULT", 40)]
+    finally:
+        w.close()
+
+
+def _final(w: Wire) -> tuple[frames.ForceCommand, frames.Status]:
+    sent = w.sent()
+    cmd = [f for f in sent if isinstance(f, frames.ForceCommand)][-1]
+    status = [f for f in sent if isinstance(f, frames.Status)][-1]
+    return cmd, status
+
+
+@pytest.mark.parametrize("how", ["last tick", "signal", "exception"])
+def test_the_node_sends_zero_force_and_safe_stop_whenever_it_ends(how: str) -> None:
+    w = Wire(ticks=30 if how == "last tick" else None, idle_exit=5.0)
+    if how == "exception":
+        def boom(*_args: object) -> tuple[float, float, float, float]:
+            raise RuntimeError("law failed")
+        w.node.law.step = boom  # type: ignore[method-assign]
+    feeder = threading.Thread(target=lambda: [w.probe.send(can.Message(
+        arbitration_id=frames.FEEDBACK_ID,
+        data=frames.encode_feedback(frames.Feedback(0.01, 0.0, k)).data,
+        is_extended_id=False)) for k in range(30)], daemon=True)
+    if how == "signal":
+        def stop_at_10(msg: can.Message, rx_ns: int, orig=w.node.on_message) -> None:
+            orig(msg, rx_ns)
+            if w.node.tick == 10:
+                raise Stop(15)
+        w.node.on_message = stop_at_10  # type: ignore[method-assign]
+    feeder.start()
+    try:
+        if how == "exception":
+            with pytest.raises(RuntimeError, match="law failed"):
+                w.node.run()
+        else:
+            w.node.run()
+        feeder.join(5)
+        cmd, status = _final(w)
+        last = w.node.tick
+        assert last is not None
+        assert (cmd.force, cmd.tick) == (0.0, (last + 1) % 256)
+        assert status.mode is frames.Mode.SAFE_STOP
+    finally:
+        w.close()

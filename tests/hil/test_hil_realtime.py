@@ -204,3 +204,15 @@ def test_nodes_report_cpu(run) -> None:
     for node in ("drive", "controller"):
         assert cpu[node]["user_s"] > 0 and cpu[node]["loop_s"] > 0
     assert Path(run["out"] / "drive.json").exists()
+
+
+def test_latencies_are_never_negative(run) -> None:
+    """feedback_latency_us (the controller's receive timestamp of FEEDBACK(k) minus the
+    drive's instant just before it sent the frame) and loop_rtt_us (the drive's receive
+    timestamp of FORCE_CMD(k) minus the same instant) were negative in every row of a demo
+    run, when the send instant was taken after the send had returned."""
+    timing = read_record(run["out"] / "timing.csv")
+    for name in ("feedback_latency_us", "loop_rtt_us", "turnaround_us"):
+        values = timing[name][np.isfinite(timing[name])]
+        assert len(values) > 0.9 * CYCLES, name
+        assert float(np.min(values)) >= 0.0, (name, float(np.min(values)))

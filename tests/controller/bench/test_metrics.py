@@ -12,7 +12,7 @@ from controller.bench.metrics import estimate_drift, second_half, stick_episodes
 def _trace(n: int = 1000, dt: float = 1e-3, **cols: np.ndarray) -> Trace:
     t = np.arange(n) * dt
     base = {"t": t, "x": np.zeros(n), "v": np.zeros(n), "xd_nom": np.zeros(n),
-            "u": np.zeros(n)}
+            "xd": np.zeros(n), "u": np.zeros(n)}
     base.update(cols)
     return Trace(dt, base)
 
@@ -46,3 +46,9 @@ def test_estimate_drift_relative_to_mid_run() -> None:
     tr = _trace(b_hat=b, alpha0_hat=np.zeros(n), alpha1_hat=np.zeros(n))
     assert estimate_drift(tr) == pytest.approx(1.0)
     assert estimate_drift(_trace()) == 0.0  # no estimates
+
+
+def test_error_against_the_command_uses_xd_not_xd_nom() -> None:
+    n = 1000
+    m = summarize(_trace(xd=np.full(n, 0.02), xd_nom=np.full(n, 0.01)))
+    assert m.rms_error_m == pytest.approx(0.01) and m.rms_error_cmd_m == pytest.approx(0.02)

@@ -112,3 +112,29 @@ def test_no_temporary_files_after_many_writes(tmp_path: Path) -> None:
         write_json(tmp_path / "s.json", {"i": i})
     assert os.listdir(tmp_path) == ["s.json"]
     assert read_json(tmp_path / "s.json") == {"i": 19}
+
+
+def test_record_stream_writes_at_least_every_second_and_completes_on_close(
+        tmp_path: Path) -> None:
+    """Rows reach the disk while the run goes on (a kill loses at most the last second);
+    the record gets its name only when complete."""
+    from controller.runtime.records import RecordStream
+
+    now = [0.0]
+    path = tmp_path / "node.csv"
+    rec = RecordStream(path, ("tick", "x"), flush_s=1.0, clock=lambda: now[0])
+    for k in range(500):
+        now[0] = k * 0.004  # 250 Hz
+        rec.add((k, k * 0.5))
+        rec.pump()
+    part = path.with_name("node.csv.part")
+    assert not path.exists() and part.exists()
+    on_disk = part.read_text().splitlines()  # what a kill -9 now would leave
+    assert on_disk[0] == "tick,x"
+    assert int(on_disk[-1].split(",")[0]) >= 499 - 250  # within the last second
+    assert all(len(line.split(",")) == 2 for line in on_disk)
+    rec.close()
+    assert not part.exists()
+    back = read_float_columns(path)
+    assert back["tick"] == [float(k) for k in range(500)]
+    assert back["x"] == [k * 0.5 for k in range(500)]

@@ -1,0 +1,82 @@
+"""The README commands that need a CAN bus, run as shown (durations shortened; in the
+QEMU guest the loop rate too: Python there is 16-30x slower)."""
+
+from __future__ import annotations
+
+import re
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from controller.bench.hil import Session
+from tests.readme_commands import argv, bench_argv, make_lines, readme_commands, shortened
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _rate(cmd: str, hil_env) -> str:  # type: ignore[no-untyped-def]
+    """In the guest, the README's rate (1 kHz default) becomes the suite's."""
+    if hil_env.where != "guest":
+        return cmd
+    rate = hil_env.rate_hz
+    cmd = re.sub(r"--rate \S+", "", cmd)
+    return f"{cmd} --rate {rate:g}"
+
+
+def _run(args: list[str], cwd: Path, timeout: float = 900) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(args, cwd=cwd, capture_output=True, text=True, timeout=timeout,
+                          check=False)
+
+
+def _bus(hil_env, cmd: str) -> str:  # type: ignore[no-untyped-def]
+    return f"{cmd} --transport {hil_env.transport}"
+
+
+def test_make_demo_and_the_hil_example_run(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    demo = make_lines(REPO, "demo")[-1]
+    demo = demo.replace(demo.split()[0], "friction-hil", 1)  # .venv/bin/friction-hil
+    demo = re.sub(r"--out \S+", "--out out/demo", demo)
+    cmds = [demo] + [c for c in readme_commands() if c.startswith("friction-hil hil")]
+    assert len(cmds) >= 2
+    for cmd in cmds:
+        line = _bus(hil_env, _rate(shortened(cmd, 1.0 if "lockstep" not in cmd else 0.2),
+                                   hil_env))
+        res = _run([*argv(line), *hil_env.rt_args()], tmp_path)
+        assert res.returncode == 0, f"{line}\n{res.stdout}\n{res.stderr}"
+        assert "no faults" in res.stdout, res.stdout
+
+
+def test_the_two_node_commands_run_together_on_a_bus(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """The README's drive emulator and controller lines, on the test bus instead of can0."""
+    drive_cmd = next(c for c in readme_commands() if c.startswith("python -m plant_emulator"))
+    ctrl_cmd = next(c for c in readme_commands() if c.startswith("python -m controller run"))
+    with Session(tmp_path, hil_env.transport, log_frames=False) as sess:
+        bus = ["--config", str(sess.config)]
+        procs = []
+        for cmd in (ctrl_cmd, drive_cmd):  # the controller first: it answers FEEDBACK
+            line = _rate(shortened(cmd, 2.0), hil_env)
+            line = line.replace("--interface socketcan --channel can0", "")
+            ready = tmp_path / f"{len(procs)}.ready"
+            procs.append(subprocess.Popen([*argv(line), *bus, *hil_env.rt_args(), "--ready",
+                                           str(ready)], cwd=tmp_path, stdout=subprocess.PIPE,
+                                          stderr=subprocess.PIPE, text=True))
+            end = time.monotonic() + 300
+            while not ready.exists() and procs[-1].poll() is None and time.monotonic() < end:
+                time.sleep(0.05)
+        outs = [p.communicate(timeout=600) for p in procs]
+    for p, (_o, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err
+    assert "LATCHED FAULT" not in outs[0][1] and "SAFE TORQUE OFF" not in outs[1][1]
+
+
+def test_make_bench_hil_runs(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    line = next(c for c in make_lines(REPO, "bench") if "bench_hil.py" in c)
+    args = bench_argv(line)
+    if hil_env.where == "guest":
+        i = args.index("--rate")
+        args[i + 1] = repr(hil_env.rate_hz)
+    res = _run([*args, "--transport", hil_env.transport, "--out", str(tmp_path / "b")], REPO)
+    assert res.returncode == 0, f"{shlex.join(args)}\n{res.stdout}\n{res.stderr}"
+    assert "deadline misses:" in res.stdout and sys.executable
