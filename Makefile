@@ -34,6 +34,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_plant.py
 	$(PY) benchmarks/bench_sweep.py
 	$(PY) benchmarks/bench_step.py
+	$(PY) benchmarks/bench_codec.py
 	$(PY) benchmarks/bench_hil.py --duration 60 --rate 1000
 
 # ruff, then the import contracts of the layers (.importlinter) and the generated headers.

@@ -1,31 +1,25 @@
-"""The controller as a CAN node: event-driven on FEEDBACK.
+"""The controller as a CAN node: event-driven on the drive's feedback, through a drive
+profile (`controller.drives`: this project's DBC frames, or CiA 402 over CANopen).
 
-For each valid FEEDBACK(k) the node computes the step at t = k dt against the reference and
-sends FORCE_CMD echoing k; CTRL_TELEMETRY pages and CTRL_STATUS follow on the phases of the
-DBC's schedule (`controller.bus.schedule`: snapshot latched at k % 10 == 0, pages at
-1..4, status at 5). Per cycle it records turnaround (FEEDBACK returned by recv -> FORCE_CMD
-sent) and compute time (recv -> just before send), both `time.perf_counter_ns`.
+For each valid feedback of tick k the node computes the step at t = k dt against the
+reference and has the profile send the force answering k, then whatever else the
+profile sends in a cycle. Per cycle it records turnaround (feedback returned by recv ->
+command sent) and compute time (recv -> just before send), both `time.perf_counter_ns`.
 
-The tick. FEEDBACK carries the drive's tick k modulo 256. A frame whose tick is not ahead
-of the newest one (repeated, or 128..255 behind: late, reordered or replayed) is rejected
-and counted by the receiver (`controller.bus.counters`), never unwrapped forward; a newer
-one advances the tick by its distance, so the controller's tick is the drive's. After a
-silence of 128 periods or more (wall clock, real time only) the distance is ambiguous: the
-tick is re-established as the one nearest to what the wall clock says the drive is at.
-
-Faults (latched): no valid FEEDBACK for `stale_cycles` periods (or `stale_timeout` s),
+Faults (latched): no valid feedback for `stale_cycles` periods (or `stale_timeout` s),
 whether it stopped or arrives invalid (rejected frames do not count), a hard limit
-(|u| > force limit, x outside [x_min, x_max], |v| > v_max), or the drive reporting
-SAFE_STOP or FAULT in DRIVE_STATUS (PEER_FAULT): the node logs the reason, commands zero
-force on every later cycle without stepping the law (integrator and estimates frozen),
-sets mode FAULT and the fault flag in CTRL_STATUS (sent at once, then every 10 ticks, or
-every 10 periods while no feedback comes). It stays latched until a re-arm request:
-SIGUSR1 (``kill -USR1 <pid>``), which starts the law afresh (integral 0, estimates at
-theta0) and the stale timer; a cause still present latches again.
+(|u| > force limit, x outside [x_min, x_max], |v| > v_max), or the drive reporting its
+own fault or stop (PEER_FAULT): the node logs the reason, commands zero force on every
+later cycle without stepping the law (integrator and estimates frozen) and sets mode
+FAULT; the profile reports it (`Drive.on_fault`). It stays latched until a re-arm
+request: SIGUSR1 (``kill -USR1 <pid>``), which starts the law afresh (integral 0,
+estimates at theta0) and the stale timer; a cause still present latches again. (The
+CiA 402 profile ends its session on a fault instead: zero torque, disable operation,
+pre-operational; a new run with --fault-reset is its re-arm.)
 
-On exit (the last tick, SIGTERM / SIGINT, idle, an exception) the node sends a zero-force
-FORCE_CMD for the next tick and CTRL_STATUS SAFE_STOP before it closes the bus, and its
-per-cycle record is streamed to disk (at least every second) all along.
+On exit (the last tick, SIGTERM / SIGINT, idle, an exception) the profile commands zero
+force and leaves the drive safe (`Drive.close`) before the bus closes, and the per-cycle
+record is streamed to disk (at least every second) all along.
 """
 
 from __future__ import annotations
@@ -38,10 +32,10 @@ from pathlib import Path
 
 import can
 
-from controller.bus import dbc, frames, schedule
-from controller.bus.counters import TICK_MODULUS, Continuity, unwrap_tick
-from controller.bus.receiver import Receiver
+from controller.bus import frames, schedule
 from controller.bus.report import NodeSummary
+from controller.drives.base import Drive, Sample, WireRange, check_limits
+from controller.drives.own import RESYNC_PERIODS, WIRE, OwnDrive
 from controller.fixed.registry import ControlSpec, build_controller
 from controller.law.base import Controller
 from controller.law.reference import reference_for
@@ -56,18 +50,13 @@ from controller.runtime.timing import (
     now_ns,
 )
 
+__all__ = ["RESYNC_PERIODS", "ControllerNode", "ControllerSummary", "FaultEvent", "Limits",
+           "NodeConfig"]
+
 log = logging.getLogger("controller")
 
 BASE_COLUMNS = ("tick", "t", "x_meas", "v_meas", "xd", "vd", "xd_nom", "u", "u_sent", "mode",
                 "faults", "rx_ns", "kernel_rx_ns", "tx_ns", "turnaround_ns", "compute_ns")
-TELEMETRY_KEYS = {frames.TelemetryItem.B_HAT: "b_hat", frames.TelemetryItem.ALPHA0_HAT:
-                  "alpha0_hat", frames.TelemetryItem.ALPHA1_HAT: "alpha1_hat",
-                  frames.TelemetryItem.F_HAT: "f_hat"}
-#: A silence this long (in periods) makes the 8-bit tick ambiguous (half its modulus).
-RESYNC_PERIODS = TICK_MODULUS // 2
-_WIRE_FORCE = dbc.signal_format("FORCE_CMD", "Force")
-_WIRE_X = dbc.signal_format("FEEDBACK", "Position")
-_WIRE_V = dbc.signal_format("FEEDBACK", "Velocity")
 EXIT_OK, EXIT_FAULTED = 0, 1
 
 
@@ -93,6 +82,7 @@ class ControllerSummary(NodeSummary):
     behind: int = 0
     turnaround_us: LatencyStats | None = None
     rx_queue_us: LatencyStats | None = None
+    profile: str = "friction-hil"
 
 
 @dataclass(frozen=True)
@@ -101,27 +91,23 @@ class Limits:
 
     force: |u| above it latches LIMIT_FORCE (the law itself saturates at
     controller.force_limit; whichever is lower bounds the command). Every limit must lie
-    inside the wire's range (FEEDBACK carries +-4 m and +-4 m/s, FORCE_CMD +-32768 N): a
-    limit at or beyond it could never trip, since the senders saturate.
+    inside the range the drive profile's wire carries (`check`; this project's frames:
+    +-4 m and +-4 m/s, +-32768 N): a limit at or beyond it could never trip, since the
+    senders saturate.
     """
 
     force: float = 100.0  # N
     x_min: float = -3.0  # m
     x_max: float = 3.0  # m
     v_max: float = 3.0  # m/s
+    wire: WireRange = field(default=WIRE, compare=False, repr=False)
 
     def __post_init__(self) -> None:
-        checks = (
-            ("force limit", self.force, 0.0, _WIRE_FORCE.maximum, "N", "FORCE_CMD.Force"),
-            ("x_max", self.x_max, _WIRE_X.minimum, _WIRE_X.maximum, "m", "FEEDBACK.Position"),
-            ("x_min", self.x_min, _WIRE_X.minimum, _WIRE_X.maximum, "m", "FEEDBACK.Position"),
-            ("v_max", self.v_max, 0.0, _WIRE_V.maximum, "m/s", "FEEDBACK.Velocity"),
-        )
-        for name, value, lo, hi, unit, signal in checks:
-            if not (math.isfinite(value) and lo < value < hi):
-                raise ValueError(f"{name} {value!r} {unit} must be finite and inside "
-                                 f"({lo:g}, {hi:g}) {unit}, the range {signal} carries "
-                                 "(a limit at or beyond it can never trip)")
+        self.check(self.wire)
+
+    def check(self, wire: WireRange) -> None:
+        """ValueError unless every limit lies inside what `wire` carries."""
+        check_limits(self.force, self.x_min, self.x_max, self.v_max, wire)
         if not self.x_min < self.x_max:
             raise ValueError(f"x_min {self.x_min!r} m must be below x_max {self.x_max!r} m")
 
@@ -201,54 +187,54 @@ class ControlLaw:
 
 
 class ControllerNode:
-    """Receive loop, supervision, sending, per-cycle record."""
+    """Receive loop, supervision, the law's cycle, per-cycle record; the drive profile
+    does the frames."""
 
-    def __init__(self, bus: can.BusABC, cfg: NodeConfig) -> None:
+    def __init__(self, bus: can.BusABC, cfg: NodeConfig, drive: Drive | None = None
+                 ) -> None:
         self.bus, self.cfg = bus, cfg
         self.law = ControlLaw(cfg.spec)
-        self.rx = Receiver("controller", {frames.FORCE_CMD_ID, frames.CTRL_STATUS_ID,
-                                          frames.TELEMETRY_ID}, log)
-        self.clock = ClockMap()
         self.period_ns = round(1e9 * cfg.dt)
-        self.heartbeat_ns = schedule.STATUS_PERIOD * self.period_ns  # CTRL_STATUS while faulted
+        self.drive: Drive = drive if drive is not None else OwnDrive(
+            bus, self.period_ns, cfg.wall_clock_ticks)
+        cfg.limits.check(self.drive.wire)
+        self.clock = ClockMap()
         self.mode = frames.Mode.INIT
         self.latched: frames.Fault = frames.Fault(0)
         self.fault_events: list[FaultEvent] = []
         self.flags = frames.Fault(0)
         self.tick: int | None = None  # newest valid feedback tick (the drive's tick)
         self.last_valid_ns: int | None = None
-        self.expected_tick: int | None = None  # after a long silence: the wall clock's tick
-        self.invalid_streak = 0  # rejected FEEDBACK frames since the last valid one
-        self.last_invalid: str | None = None
-        self.alive = {"FORCE_CMD": 0, "CTRL_STATUS": 0, "CTRL_TELEMETRY": 0}
-        self.tx = dict.fromkeys(self.alive, 0)
-        self.snapshot: frames.Telemetry | None = None
-        self.next_heartbeat_ns: int | None = None
         self.rearm_requested = False
         self.behind = 0
         self.rows: list[tuple[object, ...]] = []
         self.columns = (*BASE_COLUMNS, *self.law.telemetry_keys)
         self.record: RecordStream | None = None
-        self.drive_mode: frames.Mode | None = None
         self.t_start = time.monotonic()
         self.loop_s = 0.0
         self.stopped_early = False
         self.done = False
         self.ever_faulted = False
 
+    @property
+    def rx(self):  # -> Receiver of the profile (tests and summaries read its stats)
+        return getattr(self.drive, "rx", None)
+
+    # ------------------------------------------------------- what the profile reads
+
+    def take_flags(self) -> frames.Fault:
+        flags, self.flags = self.flags, frames.Fault(0)
+        return flags
+
+    def telemetry(self) -> dict[str, float]:
+        return self.law.controller.telemetry()
+
     def warm_up(self) -> None:
         """Run every per-cycle code path once off the bus, so cycle 0 is not slower."""
         law = ControlLaw(self.cfg.spec)
-        fb = frames.encode_feedback(frames.Feedback(0.0, 0.0, 0))
-        scratch = Receiver("warm-up", set(), log)
-        scratch.receive(can.Message(arbitration_id=fb.arbitration_id, data=fb.data,
-                                    is_extended_id=False, timestamp=time.time()))
-        u, *_ = law.step(0, 0.0, 0.0)
+        law.step(0, 0.0, 0.0)
         law.controller.telemetry()
-        frames.encode_force_command(frames.ForceCommand(u, 0, 0), saturate=True)
-        frames.encode_telemetry_page(frames.TelemetryPage(frames.TelemetryItem.B_HAT, 0.0, 0,
-                                                          0), saturate=True)
-        frames.encode_status(frames.Status("CONTROLLER", self.mode, frames.Fault(0), 0, 0))
+        self.drive.warm_up()
         self.clock.to_mono_ns(time.time())
 
     def open_record(self, path: Path | None) -> None:
@@ -256,62 +242,10 @@ class ControllerNode:
         if path is not None:
             self.record = RecordStream(path, self.columns)
 
-    # ---------------------------------------------------------------- sending
-
-    def _send(self, frame: frames.Frame, name: str) -> None:
-        self.bus.send(can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
-                                  is_extended_id=False))
-        self.tx[name] += 1
-
-    def _next_alive(self, name: str) -> int:
-        a = self.alive[name]
-        self.alive[name] = a + 1
-        return a
-
-    def _send_status(self, tick: int) -> None:
-        faults = self.latched | self.flags | self.rx.take_flags()
-        self.flags = frames.Fault(0)
-        status = frames.Status("CONTROLLER", self.mode, faults, tick,
-                               self._next_alive("CTRL_STATUS"))
-        self._send(frames.encode_status(status), "CTRL_STATUS")
-
-    def _send_periodic(self, tick: int) -> None:
-        """Telemetry pages and CTRL_STATUS on their schedule phases."""
-        if tick % schedule.TELEMETRY_PERIOD == 0:
-            tele = {} if self.latched else self.law.controller.telemetry()
-            v = {item: float(tele.get(key, 0.0)) for item, key in TELEMETRY_KEYS.items()}
-            self.snapshot = frames.Telemetry(v[frames.TelemetryItem.B_HAT],
-                                             v[frames.TelemetryItem.ALPHA0_HAT],
-                                             v[frames.TelemetryItem.ALPHA1_HAT],
-                                             v[frames.TelemetryItem.F_HAT], tick)
-        if self.snapshot is not None:
-            for item in frames.TelemetryItem:
-                if schedule.due(f"CTRL_TELEMETRY[{item.name}]", tick):
-                    page = frames.telemetry_pages(self.snapshot, 0)[item.value]
-                    page = frames.TelemetryPage(page.item, page.value, page.tick,
-                                                self._next_alive("CTRL_TELEMETRY"))
-                    self._send(frames.encode_telemetry_page(page, saturate=True),
-                               "CTRL_TELEMETRY")
-        if schedule.due("CTRL_STATUS", tick):
-            self._send_status(tick)
-
-    def send_safe_stop(self) -> None:
-        """Zero force for the next tick and CTRL_STATUS SAFE_STOP: the node is leaving."""
-        nxt = self.tick + 1 if self.tick is not None else 0
-        self.mode = frames.Mode.SAFE_STOP
-        try:
-            cmd = frames.ForceCommand(0.0, nxt, self._next_alive("FORCE_CMD"))
-            self._send(frames.encode_force_command(cmd), "FORCE_CMD")
-            self._send_status(nxt)
-        except (can.CanError, OSError) as exc:  # the bus itself failed: nothing to send on
-            log.error("controller: could not send the final zero force: %s", exc)
-            return
-        log.info("controller: sent zero force for tick %d and SAFE_STOP before exiting", nxt)
-
     # ---------------------------------------------------------------- faults
 
     def latch(self, flag: frames.Fault, reason: str, send: bool = True) -> None:
-        """Latch `flag`; CTRL_STATUS goes out at once unless the caller sends it."""
+        """Latch `flag`; the profile reports it at once unless in a cycle (`send`)."""
         if self.latched:
             return
         self.latched = flag
@@ -321,64 +255,67 @@ class ControllerNode:
         self.fault_events.append(FaultEvent(tick, flag.name or "", reason, now_ns()))
         log.error("controller: LATCHED FAULT %s at tick %d: %s; commanding zero force "
                   "until re-armed (SIGUSR1)", flag.name, tick, reason)
-        if send:
-            self._send_status(max(tick, 0))
-        self.next_heartbeat_ns = now_ns() + self.heartbeat_ns
+        self.drive.on_fault(self, tick, send)
 
     def rearm(self) -> None:
         """Clear a latched fault and start the law afresh (integral 0, estimates theta0);
-        the tick continues (FEEDBACK's counter check is kept)."""
+        the tick continues (the feedback's counter check is kept)."""
         self.rearm_requested = False
         if not self.latched:
+            return
+        if not self.drive.rearm():
+            log.warning("controller: the %s profile cannot re-arm a running session; "
+                        "restart the controller (with --fault-reset)", self.drive.profile)
             return
         log.warning("controller: re-armed (SIGUSR1) after %s at tick %s",
                     self.latched.name, self.tick)
         self.latched = frames.Fault(0)
         self.mode = frames.Mode.RUN if self.tick is not None else frames.Mode.INIT
         self.law.reset()
-        for arbitration_id in (frames.DRIVE_STATUS_ID,):
-            self.rx.alive.reset(arbitration_id)
-        self.invalid_streak = 0
         self.last_valid_ns = now_ns()
-        self.next_heartbeat_ns = None
 
     def _check_stale(self, t: int) -> None:
-        """Stale or invalid: no valid FEEDBACK for stale_cycles periods (rejected FEEDBACK
-        frames do not count as feedback)."""
+        """Stale or invalid: no valid feedback for stale_cycles periods (rejected
+        feedback frames do not count as feedback)."""
         if self.last_valid_ns is not None and not self.latched \
                 and t - self.last_valid_ns > self.cfg.stale_s * 1e9:
-            invalid = (f", {self.invalid_streak} invalid FEEDBACK frames rejected meanwhile "
-                       f"(last: {self.last_invalid})" if self.invalid_streak else "")
+            silent_ms = (t - self.last_valid_ns) / 1e6
             self.latch(frames.Fault.FEEDBACK_STALE,
-                       f"no valid FEEDBACK for {(t - self.last_valid_ns) / 1e6:.1f} ms "
+                       f"no valid {self.drive.feedback_name} for {silent_ms:.1f} ms "
                        f"(> {self.cfg.stale_cycles} cycles / {self.cfg.stale_s * 1e3:.1f} ms)"
-                       f", last tick {self.tick}{invalid}")
+                       f", last tick {self.tick}{self.drive.invalid_note()}")
 
     # ---------------------------------------------------------------- receiving
 
     def _timeout(self) -> float:
-        """Seconds until the next timer event (stale check, heartbeat, idle exit)."""
+        """Seconds until the next timer event (stale check, the profile's timer)."""
         t = now_ns()
         candidates = [0.5]
         if self.last_valid_ns is not None and not self.latched:
             candidates.append((self.last_valid_ns + self.cfg.stale_s * 1e9 - t) / 1e9)
-        if self.next_heartbeat_ns is not None:
-            candidates.append((self.next_heartbeat_ns - t) / 1e9)
+        nxt = self.drive.next_timer_ns(t, self)
+        if nxt is not None:
+            candidates.append((nxt - t) / 1e9)
         return max(0.0, min(candidates))
 
     def run(self) -> None:
-        """The loop until the last tick, a signal or idle exit; then zero force."""
+        """Bring the drive up, loop until the last tick, a signal or idle exit; then
+        zero force and the drive left safe."""
         try:
             with gc_paused():
+                first = self.drive.open()
+                if first is not None:
+                    self._on_sample(first)
                 self._run()
         finally:
-            self.send_safe_stop()
+            self.mode = frames.Mode.SAFE_STOP
+            self.drive.close(self)
 
     def _run(self) -> None:
         t0 = time.monotonic()
         last_frame = time.monotonic()
         try:
-            while not self.done:
+            while not self.done and not self.drive.session_over:
                 msg = self.bus.recv(self._timeout())
                 rx_ns = now_ns()
                 if self.rearm_requested:
@@ -403,72 +340,24 @@ class ControllerNode:
 
     def _on_timer(self, t: int) -> None:
         self._check_stale(t)
-        if self.next_heartbeat_ns is not None and t >= self.next_heartbeat_ns:
-            if self.latched and (self.last_valid_ns is None
-                                 or t - self.last_valid_ns > self.heartbeat_ns):
-                self._send_status(self.tick % TICK_MODULUS if self.tick is not None else 0)
-            self.next_heartbeat_ns = t + self.heartbeat_ns if self.latched else None
+        self.drive.on_timer(t, self)
+        self._take_peer_fault()
+
+    def _take_peer_fault(self) -> None:
+        reason = self.drive.take_peer_fault()
+        if reason is not None and not self.latched:
+            self.latch(frames.Fault.PEER_FAULT, reason)
 
     def on_message(self, msg: can.Message, rx_ns: int) -> None:
-        if msg.arbitration_id == frames.FEEDBACK_ID:
-            self._resync_after_silence(rx_ns)
-        got = self.rx.receive(msg)
-        if got is None:
-            if msg.arbitration_id == frames.FEEDBACK_ID and self.rx.last_reject is not None:
-                self.invalid_streak += 1  # reported with the stale latch
-                self.last_invalid = self.rx.last_reject
-            self.rx.last_reject = None
-            return
-        frame, result = got
-        if isinstance(frame, frames.Feedback):
-            tick = self._full_tick(frame, result)
-            if tick is not None:
-                self._on_feedback(frame, tick, msg, rx_ns)
-        elif isinstance(frame, frames.Status):
-            self._on_drive_status(frame)
+        sample = self.drive.on_frame(msg, rx_ns)
+        self._take_peer_fault()
+        if sample is not None:
+            self._on_sample(sample)
 
-    def _resync_after_silence(self, rx_ns: int) -> None:
-        """After RESYNC_PERIODS of silence in real time, FEEDBACK's distance is ambiguous:
-        forget its counter and expect the tick the wall clock gives."""
-        if (self.cfg.wall_clock_ticks and self.tick is not None
-                and self.last_valid_ns is not None
-                and rx_ns - self.last_valid_ns >= RESYNC_PERIODS * self.period_ns):
-            self.expected_tick = self.tick + round((rx_ns - self.last_valid_ns)
-                                                   / self.period_ns)
-            self.rx.alive.reset(frames.FEEDBACK_ID)
-
-    def _full_tick(self, fb: frames.Feedback, result: object) -> int | None:
-        """The drive's tick of an accepted FEEDBACK (None: refused as not newer)."""
-        if self.tick is None:
-            return fb.tick
-        status = getattr(result, "status", None)
-        if status is Continuity.FIRST and self.expected_tick is not None:
-            tick = unwrap_tick(self.expected_tick + TICK_MODULUS // 2, fb.tick)
-            expected, self.expected_tick = self.expected_tick, None
-            if tick <= self.tick:
-                self.rx.reject("Older", f"FEEDBACK (0x{frames.FEEDBACK_ID:03X}): tick "
-                               f"{tick} after a silence is not after {self.tick}")
-                return None
-            log.warning("controller: FEEDBACK after a silence of >= %d periods: tick %d "
-                        "(wall clock expects %d)", RESYNC_PERIODS, tick, expected)
-            return tick
-        return self.tick + getattr(result, "advance", 0)
-
-    def _on_drive_status(self, frame: frames.Status) -> None:
-        if frame.mode != self.drive_mode:
-            log.info("controller: drive reports mode %s faults %s at tick %d",
-                     frame.mode.name, frame.faults, frame.tick)
-            self.drive_mode = frame.mode
-        if frame.mode in (frames.Mode.SAFE_STOP, frames.Mode.FAULT) and not self.latched:
-            self.latch(frames.Fault.PEER_FAULT, f"the drive reports {frame.mode.name} "
-                       f"(faults {frame.faults}) at its tick {frame.tick}")
-
-    def _on_feedback(self, fb: frames.Feedback, tick: int, msg: can.Message, rx_ns: int
-                     ) -> None:
-        self.invalid_streak = 0
+    def _on_sample(self, fb: Sample) -> None:
+        tick, rx_ns, kernel_ns = fb.tick, fb.rx_ns, fb.kernel_ns
         self.last_valid_ns = rx_ns
         self.tick = tick
-        kernel_ns = self.clock.to_mono_ns(msg.timestamp) if msg.timestamp else rx_ns
         if rx_ns - kernel_ns > self.period_ns:  # waited a period in the queue: behind
             self.behind += 1
             self.flags |= frames.Fault.CMD_STALE
@@ -478,36 +367,32 @@ class ControllerNode:
         lim = self.cfg.limits
         was_latched = bool(self.latched)
         if not self.latched:
-            if not lim.x_min <= fb.position <= lim.x_max:
-                self.latch(frames.Fault.LIMIT_POSITION, f"x = {fb.position!r} m outside "
+            if not lim.x_min <= fb.x <= lim.x_max:
+                self.latch(frames.Fault.LIMIT_POSITION, f"x = {fb.x!r} m outside "
                            f"[{lim.x_min}, {lim.x_max}]", send=False)
-            elif abs(fb.velocity) > lim.v_max:
+            elif abs(fb.v) > lim.v_max:
                 self.latch(frames.Fault.LIMIT_VELOCITY,
-                           f"|v| = {abs(fb.velocity)!r} m/s > {lim.v_max}", send=False)
+                           f"|v| = {abs(fb.v)!r} m/s > {lim.v_max}", send=False)
         if not self.latched:
-            u, xd, vd, xd_nom = self.law.step(tick, fb.position, fb.velocity)
+            u, xd, vd, xd_nom = self.law.step(tick, fb.x, fb.v)
             if not abs(u) <= lim.force:
                 self.latch(frames.Fault.LIMIT_FORCE, f"|u| = {abs(u)!r} N > {lim.force}",
                            send=False)
         u_sent = 0.0 if self.latched else u
-        cmd = frames.ForceCommand(u_sent, tick, self._next_alive("FORCE_CMD"))
-        frame = frames.encode_force_command(cmd, saturate=True)
         if tick in self.cfg.overruns:
             busy_wait(1000 * self.cfg.overruns[tick])
         compute = now_ns() - rx_ns
-        self._send(frame, "FORCE_CMD")
+        self.drive.command(tick, u_sent)
         tx_ns = now_ns()
         if tx_ns - rx_ns > self.period_ns:
             self.flags |= frames.Fault.DEADLINE_MISS
-        if self.latched and not was_latched:
-            self._send_status(tick)
         tele = self.law.controller.telemetry() if not self.latched else {}
-        row = (tick, tick * self.cfg.dt, fb.position, fb.velocity, xd, vd, xd_nom,
+        row = (tick, tick * self.cfg.dt, fb.x, fb.v, xd, vd, xd_nom,
                u, u_sent, int(self.mode), self.latched.value | self.flags.value,
                rx_ns, kernel_ns, tx_ns, tx_ns - rx_ns, compute,
                *(tele.get(key, math.nan) for key in self.law.telemetry_keys))
         self.rows.append(row)
-        self._send_periodic(tick)
+        self.drive.after_cycle(tick, self, bool(self.latched) and not was_latched)
         if self.record is not None:
             self.record.add(row)
             self.record.pump()
@@ -524,13 +409,14 @@ class ControllerNode:
         user, sys_ = cpu_times()
         return ControllerSummary(
             node="controller", rate_hz=self.cfg.spec.rate_hz, stopped_early=self.stopped_early,
-            final_mode=self.mode.name, rx=self.rx.stats, tx=dict(self.tx),
+            final_mode=self.mode.name, rx=self.drive.stats, tx=self.drive.tx,
             compute_us=latency_stats(comp), cpu_user_s=user, cpu_sys_s=sys_,
             loop_s=self.loop_s, wall_s=time.monotonic() - self.t_start,
             controller=self.cfg.spec.controller, cycles=len(self.rows), last_tick=self.tick,
             latched=self.latched.name if self.latched else None,
             fault_events=list(self.fault_events), behind=self.behind,
-            turnaround_us=latency_stats(turn), rx_queue_us=latency_stats(queue))
+            turnaround_us=latency_stats(turn), rx_queue_us=latency_stats(queue),
+            profile=self.drive.profile)
 
     def finish(self, summary: Path | None) -> None:
         """Close the record (complete), write the summary, log the receive statistics."""
@@ -538,14 +424,16 @@ class ControllerNode:
             self.record.close()
         if summary is not None:
             write_json(summary, self.summary())
-        for line in self.rx.summary_lines():
+        rx = self.rx
+        for line in (rx.summary_lines() if rx is not None else []):
             log.info("%s", line)
 
     def exit_code(self) -> int:
-        """1 if the run faulted (a fault was latched, or no FEEDBACK came at all), else 0."""
+        """1 if the run faulted (a fault was latched, or no feedback came at all), else 0."""
         if self.ever_faulted:
             return EXIT_FAULTED
         if not self.rows:
-            log.error("controller: no valid FEEDBACK received: nothing was controlled")
+            log.error("controller: no valid %s received: nothing was controlled",
+                      self.drive.feedback_name)
             return EXIT_FAULTED
         return EXIT_OK

@@ -4,9 +4,11 @@ Timing model (shared with the lockstep HIL): at tick k the plant state is sample
 controller computes u_k with no computational delay, and u_k is held over [t_k, t_k+1).
 
 Optional wire model (`WireModel`): what the CAN link does to the loop, so the offline bench
-reproduces a HIL run bit for bit: the controller sees x, v as FEEDBACK carries them, the
-plant gets u as FORCE_CMD carries it, and (replaying a real-time run) over interval k the
-drive may hold the command of an earlier tick.
+reproduces a HIL run bit for bit: the controller sees x, v as the feedback carries them
+(FEEDBACK, or CiA 402's position and velocity in increments), the plant gets u as the
+command carries it (FORCE_CMD, or target torque in per mille), and over interval k the
+drive holds the command of an earlier tick: k - 1 for CiA 402's synchronous RPDO (one
+period of delay), or, replaying a real-time run, whatever the drive's record says.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controller.bus.cia402 import AxisScaling
 from controller.law.base import Controller
 from controller.law.reference import Reference, reference_for
 from controller.runtime.records import write_csv
@@ -50,12 +53,14 @@ class WireModel:
     feedback(x, v) -> the (x, v) the controller receives; force(u) -> the force the plant
     applies for a command u. applied (optional, one entry per tick): the tick whose
     command the drive holds over interval k (k itself when the command met its deadline,
-    an earlier tick on a miss, -1 for none, i.e. zero force / safe torque off).
+    an earlier tick on a miss, -1 for none, i.e. zero force / safe torque off); without
+    it, interval k applies the command of tick k - delay (none before tick 0).
     """
 
     feedback: Callable[[float, float], tuple[float, float]]
     force: Callable[[float], float]
     applied: Sequence[int] | None = None
+    delay: int = 0
 
     @classmethod
     def can(cls, applied: Sequence[int] | None = None) -> WireModel:
@@ -70,6 +75,19 @@ class WireModel:
             return frames.from_raw(fmt, frames.quantize(fmt, value).raw)
 
         return cls(lambda x, v: (wire(fx, x), wire(fv, v)), lambda u: wire(fu, u), applied)
+
+    @classmethod
+    def cia402(cls, scaling: AxisScaling, applied: Sequence[int] | None = None) -> WireModel:
+        """CiA 402 cyclic synchronous torque: position and velocity in whole increments
+        (0x6064, 0x606C), the force as target torque in per mille of the rated torque
+        (0x6071, rounded half away from zero, limited to 0x6072), applied one SYNC later."""
+        def feedback(x: float, v: float) -> tuple[float, float]:
+            return scaling.metres(scaling.increments(x)), scaling.metres(scaling.increments(v))
+
+        def force(u: float) -> float:
+            return scaling.force_n(scaling.torque_permille(u))
+
+        return cls(feedback, force, applied, delay=1)
 
 
 def write_trace_csv(path: Path, trace: Trace) -> Path:
@@ -146,10 +164,10 @@ def run_closed_loop(controller: Controller, plant: Plant | PlantLike, reference:
             xm, vm = wire.feedback(s.x, s.v)
             u = controller.step(xm, vm, ref_in)
             sent.append(wire.force(u))
-            j = k if wire.applied is None else wire.applied[k]
+            j = k - wire.delay if wire.applied is None else wire.applied[k]
             if j > k:
                 raise ValueError(f"wire.applied[{k}] = {j} is a future tick")
-            u_plant = sent[j] if j >= 0 else 0.0
+            u_plant = sent[j] if j >= 0 else 0.0  # before tick 0: nothing applied yet
             cols["x_meas"].append(xm)
             cols["v_meas"].append(vm)
             cols["u_applied"].append(u_plant)

@@ -8,7 +8,7 @@ and feedback that stops are sequences, played by the HIL tests' impersonating no
 (``tests/hil/fakes.py``). Every frame goes out through an `Injector`, which keeps the list
 of what it sent (to check that the frame log holds all of it).
 
-``python -m controller inject --config bus.conf --fault crc-feedback --fault flood ...``
+``python -m controller inject --bus-config bus.conf --fault crc-feedback --fault flood ...``
 (`inject_live`) injects the non-sequence classes into a running loop from a third process
 and writes the frames it sent to ``--sent FILE`` (CSV: t_ns, id, hex data, kind).
 """
@@ -32,6 +32,13 @@ from controller.runtime.timing import Schedule, now_ns, wait_until
 FOREIGN_BASE = 0x700
 LIVE_FAULTS = ("crc-feedback", "crc-force", "dlc-feedback", "dlc-force", "unknown",
                "range-feedback", "range-force", "reserved-force", "flood")
+#: The CANopen classes (``--drive cia402``), against drive node `node_id`: an RPDO1 or a
+#: TPDO1 of the wrong length (the drive faults with EMCY 0x8210; the master rejects and
+#: counts), SYNC with a malformed counter, an unknown NMT command, a malformed SDO
+#: request (the drive answers with an abort), and a flood of foreign high-priority IDs
+#: 0x060..0x07F (outside CANopen's predefined connection set).
+CIA402_FAULTS = ("rpdo-dlc", "tpdo-dlc", "sync-bad", "nmt-bad", "sdo-bad", "canopen-flood")
+CANOPEN_FOREIGN_BASE = 0x060
 
 
 # ------------------------------------------------------------------ frame builders
@@ -176,22 +183,47 @@ def live_frames(kind: str, i: int) -> list[tuple[Frame, str]]:
     raise ValueError(f"unknown fault {kind!r}; known: {', '.join(LIVE_FAULTS)}")
 
 
+def cia402_frames(kind: str, i: int, node_id: int) -> list[tuple[Frame, str]]:
+    """Frames of one CANopen fault class (`CIA402_FAULTS`) against drive `node_id`."""
+    from controller.bus import cob  # the CANopen side only
+
+    if kind == "rpdo-dlc":
+        return [(Frame(cob.rpdo_id(1, node_id), bytes([0x0F, 0x00, 0x10])), kind)]
+    if kind == "tpdo-dlc":
+        return [(Frame(cob.tpdo_id(1, node_id), bytes([0x37, 0x02, 0, 0, 0])), kind)]
+    if kind == "sync-bad":
+        return [(Frame(cob.SYNC_ID, bytes([0xF7, i & 0xFF])), kind)]
+    if kind == "nmt-bad":
+        return [(Frame(cob.NMT_ID, bytes([0x7E, node_id])), kind)]
+    if kind == "sdo-bad":  # command specifier 7: reserved
+        return [(Frame(cob.SDO_RX_BASE + node_id, bytes([0xE0, 0x41, 0x60, 0, 0, 0, 0, 0])),
+                 kind)]
+    if kind == "canopen-flood":
+        return [(Frame(CANOPEN_FOREIGN_BASE + (i * 8 + j) % 0x20, bytes([i & 0xFF, j])), kind)
+                for j in range(8)]
+    raise ValueError(f"unknown CANopen fault {kind!r}; known: {', '.join(CIA402_FAULTS)}")
+
+
 def inject_live(bus: can.BusABC, kinds: Sequence[str], count: int, rate_hz: float,
-                delay_s: float, wait_feedback_s: float, ready: Path | None = None) -> Injector:
-    """Wait up to `wait_feedback_s` for a FEEDBACK (a running loop), then send `count`
-    rounds of every fault class in `kinds` at `rate_hz`, the first `delay_s` later."""
+                delay_s: float, wait_feedback_s: float, ready: Path | None = None,
+                node_id: int | None = None) -> Injector:
+    """Wait up to `wait_feedback_s` for a running loop (a FEEDBACK, or with `node_id` the
+    drive's TPDO1), then send `count` rounds of every fault class in `kinds` at `rate_hz`,
+    the first `delay_s` later."""
     inj = Injector(bus)
     if ready is not None:
         atomic_write_text(ready, "ready\n")
+    running = frames.FEEDBACK_ID if node_id is None else 0x180 + node_id
     end = time.monotonic() + wait_feedback_s
     while wait_feedback_s > 0 and time.monotonic() < end:
         msg = bus.recv(0.1)
-        if msg is not None and msg.arbitration_id == frames.FEEDBACK_ID:
+        if msg is not None and msg.arbitration_id == running:
             break
     sched = Schedule.starting_now(rate_hz, round(delay_s * 1e9))
     for i in range(count):
         wait_until(sched.due(i), 0, time.sleep)
         for kind in kinds:
-            for frame, k in live_frames(kind, i):
+            made = live_frames(kind, i) if node_id is None else cia402_frames(kind, i, node_id)
+            for frame, k in made:
                 inj.send(frame, k)
     return inj

@@ -48,6 +48,7 @@ from controller.bench.closed_loop import (
     run_closed_loop,
     write_trace_csv,
 )
+from controller.bench.fault_injector import CIA402_FAULTS
 from controller.bench.frame_logger import LoggerSummary
 from controller.bench.scenario import Scenario, run_summary
 from controller.bench.stall_sentinel import (
@@ -71,6 +72,8 @@ from controller.bench.summary import (
     PlatformStalls,
 )
 from controller.bus.busload import bus_load, mean_bits_per_cycle
+from controller.bus.cia402 import AxisScaling
+from controller.bus.eds import cst_schedule
 from controller.bus.report import NodeSummary
 from controller.bus.schedule import MAX_LOOP_RATE_HZ, hil_schedule
 from controller.bus.transport import (
@@ -81,6 +84,8 @@ from controller.bus.transport import (
     select_transport,
     write_bus_config,
 )
+from controller.drives.canopen_setup import Cia402Settings
+from controller.drives.cia402 import wire_of
 from controller.fixed.registry import build_controller
 from controller.node import BASE_COLUMNS, RESYNC_PERIODS, ControllerSummary, Limits
 from controller.runtime.process import die_with_parent
@@ -96,6 +101,7 @@ from plant_emulator.node import DriveSummary
 from plant_emulator.stepper import Plant
 
 HilMode = Literal["realtime", "lockstep"]
+DriveProfile = Literal["friction-hil", "cia402"]
 LOG_FILE = "frames.blf"
 LOGGER_GRACE_S = 30.0  # the frame logger's time to drain and close its file after SIGTERM
 INJECTED_FILE = "injected.csv"
@@ -215,7 +221,7 @@ class Session:
                        f"be incomplete\n{self.logger.log_tail()}")
 
     def bus_args(self) -> list[str]:
-        return ["--config", str(self.config)]
+        return ["--bus-config", str(self.config)]
 
     def open_bus(self, rcvbuf: int | None = RCVBUF_BYTES):  # -> can.BusABC
         """A bus client in this process on the session's bus."""
@@ -223,7 +229,7 @@ class Session:
 
     def spawn(self, name: str, args: Sequence[str], wait_ready: bool = True,
               bus: bool = True, finishes: bool = False) -> Child:
-        """Start ``python ARGS [--config bus.conf] --ready FILE`` with output to NAME.log."""
+        """Start ``python ARGS [--bus-config bus.conf] --ready FILE`` with output to NAME.log."""
         ready = self.out / f".{name}.ready"
         ready.unlink(missing_ok=True)
         log = self.out / f"{name}.log"
@@ -278,9 +284,23 @@ class HilConfig:
     inject_rate: float = 20.0  # injections per second
     overruns: tuple[tuple[int, int], ...] = ()  # (tick, us): controller busy-waits (tests)
     sentinel: bool = False  # real time: stall sentinels attribute misses (root; they cost)
+    drive: DriveProfile = "friction-hil"  # the profile both nodes speak
+    node_id: int = 5  # cia402: the emulated drive's node id
 
     def __post_init__(self) -> None:
         rate = self.scenario.rate_hz
+        if self.drive not in ("friction-hil", "cia402"):
+            raise ValueError(f"--drive must be friction-hil or cia402, got {self.drive!r}")
+        if self.drive == "cia402":
+            if not 1 <= self.node_id <= 126:
+                raise ValueError(f"--node-id must be in 1..126 (127 is the master), got "
+                                 f"{self.node_id!r}")
+            if self.inject:
+                bad = [k for k in self.inject if k not in CIA402_FAULTS]
+                if bad:
+                    raise ValueError(f"--drive cia402 injects only {', '.join(CIA402_FAULTS)}"
+                                     f", not {', '.join(bad)}")
+            self.limits.check(wire_of(self.scaling))
         if rate > MAX_LOOP_RATE_HZ:
             raise ValueError(f"--rate {rate:g} Hz is above {MAX_LOOP_RATE_HZ:g} Hz, what the "
                              "node loops and the bus can carry (controller.bus.schedule)")
@@ -295,6 +315,13 @@ class HilConfig:
                              f"got {self.spin_us!r}")
         if self.timeout is not None and not (math.isfinite(self.timeout) and self.timeout > 0):
             raise ValueError(f"--timeout must be a finite number > 0 s, got {self.timeout!r}")
+
+    @property
+    def scaling(self) -> AxisScaling:
+        """cia402: the axis units both nodes use (the EDS's, with the drive's torque limit
+        just above the force limit, as the master sets it)."""
+        settings = Cia402Settings(self.node_id)
+        return settings.axis_scaling(settings.object_dictionary(), self.limits.force)
 
     @property
     def spin(self) -> float:
@@ -337,6 +364,8 @@ def controller_args(cfg: HilConfig) -> list[str]:
             "--x-max", repr(lim.x_max), "--v-max", repr(lim.v_max), "--idle-exit", "30"]
     if cfg.mode == "lockstep":  # no wall-clock period: stale only after a long silence
         args += ["--lockstep", "--stale-timeout", "10"]
+    if cfg.drive == "cia402":
+        args += ["--drive", "cia402", "--node-id", str(cfg.node_id)]
     for tick, us in cfg.overruns:
         args += ["--overrun", f"{tick}:{us}"]
     return args
@@ -344,6 +373,10 @@ def controller_args(cfg: HilConfig) -> list[str]:
 
 def drive_args(cfg: HilConfig) -> list[str]:
     s = cfg.scenario
+    if cfg.drive == "cia402":  # SYNC paces it; the master sets its period (0x60C2)
+        return ["-m", "plant_emulator", "--drive", "cia402", "--node-id", str(cfg.node_id),
+                "--mode", cfg.mode, "--duration", repr(s.duration), "--variant", s.variant,
+                *override_args(s, "plant")]
     args = ["-m", "plant_emulator", "--mode", cfg.mode, "--rate", repr(s.rate_hz),
             "--duration", repr(s.duration), "--variant", s.variant,
             "--cmd-timeout-cycles", str(cfg.cmd_timeout_cycles), "--spin-us", repr(cfg.spin),
@@ -455,7 +488,10 @@ def supervise(sess: Session, cfg: HilConfig, drive: Child, ctrl: Child,
             if rc is None or child is drive or (child.finishes and rc == 0):
                 continue
             if child is ctrl and rc in (0, 1) and (ctrl_done_at is not None or
+                                                   cfg.drive == "cia402" or
                                                    _controller_finished(sess.out, n)):
+                # answered the last tick (or, CiA 402, ended its session: the drive's NMT
+                # pre-operational ends the drive's run too)
                 ctrl_done_at = ctrl_done_at or now  # answered the last tick: drive ends next
                 continue
             what = "exited" if rc >= 0 else f"was killed by {signal.Signals(-rc).name}"
@@ -475,13 +511,18 @@ def supervise(sess: Session, cfg: HilConfig, drive: Child, ctrl: Child,
 
 
 def _await_safe_stop(drive: Child, cfg: HilConfig) -> None:
-    """After the controller died: give the drive its command timeout (plus two periods,
-    at most 1 s in all) to go to safe torque off before the run is stopped."""
-    wait = min(1.0 - SUPERVISE_S, (cfg.cmd_timeout_cycles + 2) / cfg.scenario.rate_hz)
-    end = time.monotonic() + wait
+    """After the controller died: give the drive its command timeout (plus two periods;
+    CiA 402: the master's heartbeat timeout) to go safe, at most 1 s in all, before the
+    run is stopped."""
+    timeout = (cfg.cmd_timeout_cycles + 2) / cfg.scenario.rate_hz
+    marker = "SAFE TORQUE OFF"
+    if cfg.drive == "cia402":
+        timeout, marker = Cia402Settings(cfg.node_id).master_heartbeat_timeout_ms / 1e3, \
+            "FAULT REACTION"
+    end = time.monotonic() + min(1.0 - SUPERVISE_S, timeout)
     while time.monotonic() < end and drive.proc.poll() is None:
         try:
-            if "SAFE TORQUE OFF" in drive.log.read_text(errors="replace"):
+            if marker in drive.log.read_text(errors="replace"):
                 return
         except OSError:
             pass
@@ -552,19 +593,24 @@ def _run_nodes(cfg: HilConfig, out: Path, notice: Callable[[str], object],
                                           "--threshold-us", repr(sentinel.threshold_ns / 1e3),
                                           "--out", str(gaps), "--summary", str(summary)],
                        bus=False)
-        ctrl = sess.spawn("controller", [*controller_args(cfg), *pin_c, "--log",
-                                         str(out / "controller.csv"), "--summary",
-                                         str(out / "controller.json")])
+        drive_cmd = [*drive_args(cfg), *pin_d, "--log", str(out / "drive.csv"), "--summary",
+                     str(out / "drive.json")]
+        ctrl_cmd = [*controller_args(cfg), *pin_c, "--log", str(out / "controller.csv"),
+                    "--summary", str(out / "controller.json")]
+        if cfg.drive == "cia402":  # the drive (slave) is up before the master resets it
+            drive = sess.spawn("drive", drive_cmd)
+        ctrl = sess.spawn("controller", ctrl_cmd)
         injector = None
         if cfg.inject:  # before the drive: it starts at the first FEEDBACK
             faults = [a for kind in cfg.inject for a in ("--fault", kind)]
-            injector = sess.spawn("injector", ["-m", "controller", "inject", *faults,
+            node = ["--node-id", str(cfg.node_id)] if cfg.drive == "cia402" else []
+            injector = sess.spawn("injector", ["-m", "controller", "inject", *faults, *node,
                                                "--count", str(cfg.inject_count), "--rate",
                                                repr(cfg.inject_rate), "--delay", "0.2",
                                                "--sent", str(out / INJECTED_FILE)],
                                   finishes=True)
-        drive = sess.spawn("drive", [*drive_args(cfg), *pin_d, "--log", str(out / "drive.csv"),
-                                     "--summary", str(out / "drive.json")])
+        if cfg.drive != "cia402":
+            drive = sess.spawn("drive", drive_cmd)
         supervise(sess, cfg, drive, ctrl, progress)
         try:
             ctrl.proc.wait(5.0)  # it exits after answering the last tick
@@ -636,6 +682,7 @@ def timing_table(drive: dict[str, np.ndarray], ctrl: dict[str, np.ndarray]
     names = ["tick", "late", "cmd_tick", "wake_lateness_us", "drive_compute_us",
              "ctrl_compute_us", "turnaround_us", "feedback_latency_us", "loop_rtt_us"]
     rows = []
+    drive_row = {int(k): i for i, k in enumerate(drive["tick"])}
     for i, k in enumerate(drive["tick"].astype(int)):
         j = row_of.get(int(k))
         fb_tx = drive["fb_tx_ns"][i]
@@ -643,7 +690,11 @@ def timing_table(drive: dict[str, np.ndarray], ctrl: dict[str, np.ndarray]
         c_comp = ctrl["compute_ns"][j] / 1e3 if j is not None else math.nan
         c_turn = ctrl["turnaround_ns"][j] / 1e3 if j is not None else math.nan
         fb_lat = (ctrl["kernel_rx_ns"][j] - fb_tx) / 1e3 if j is not None else math.nan
-        rtt = (cmd_rx - fb_tx) / 1e3 if cmd_rx >= 0 else math.nan
+        # the loop: the feedback of the tick the applied command answered -> its arrival
+        # (the same tick in this project's frames, the one before with CiA 402)
+        answered = drive_row.get(int(drive["cmd_tick"][i]))
+        rtt = ((cmd_rx - drive["fb_tx_ns"][answered]) / 1e3
+               if cmd_rx >= 0 and answered is not None else math.nan)
         rows.append((k, int(drive["late"][i]), int(drive["cmd_tick"][i]),
                      drive["lateness_ns"][i] / 1e3, drive["compute_ns"][i] / 1e3, c_comp,
                      c_turn, fb_lat, rtt))
@@ -657,8 +708,14 @@ def _cpu(summary: NodeSummary | LoggerSummary | None) -> CpuShare:
     return CpuShare.of(summary.cpu_user_s, summary.cpu_sys_s, loop, summary.wall_s)
 
 
-def _bus_load(rate_hz: float, logged: int, seconds: float) -> BusLoad:
-    bits = mean_bits_per_cycle(hil_schedule())
+def _bus_load(cfg: HilConfig, logged: int, seconds: float) -> BusLoad:
+    rate_hz = cfg.scenario.rate_hz
+    if cfg.drive == "cia402":
+        settings = Cia402Settings(cfg.node_id)
+        schedule = cst_schedule(round(settings.drive_heartbeat_ms * 1e-3 * rate_hz))
+    else:
+        schedule = hil_schedule()
+    bits = mean_bits_per_cycle(schedule)
     return BusLoad(bits, bus_load(bits, 500e3, rate_hz), bus_load(bits, 1e6, rate_hz), logged,
                    logged / seconds if seconds > 0 else math.nan)
 
@@ -712,7 +769,7 @@ def collect(cfg: HilConfig, out: Path, setup: BusSetup, wall: float,
     summary = HilSummary(
         run=run_summary(s, trace, wall),
         hil=HilInfo(cfg.mode, setup.kind, setup.describe(), setup.notice, cfg.spin,
-                    len(ctrl["tick"])),
+                    len(ctrl["tick"]), cfg.drive),
         deadline_misses=misses,
         deadline_miss_fraction=misses / n,
         late_ticks=list(d_sum.late_ticks),
@@ -730,7 +787,7 @@ def collect(cfg: HilConfig, out: Path, setup: BusSetup, wall: float,
                           LOG_FILE if cfg.log_frames else None),
         faults=FaultsInfo(list(c_sum.fault_events) if c_sum else [], d_sum.sto),
         cpu=CpuInfo(_cpu(d_sum), _cpu(c_sum), _cpu(l_sum)),
-        bus_load=_bus_load(s.rate_hz, l_sum.frames if l_sum else 0, d_sum.loop_s),
+        bus_load=_bus_load(cfg, l_sum.frames if l_sum else 0, d_sum.loop_s),
         status="faulted" if (c_sum is None or c_sum.fault_events or d_sum.sto is not None
                              or any(rc == 1 for rc in (codes or {}).values())) else "ok",
         exit_codes=dict(codes or {}),
@@ -745,8 +802,12 @@ def write_results(trace: Trace, summary: HilSummary, out: Path) -> None:
     write_json(out / "summary.json", summary)
 
 
-def offline_replay(scenario: Scenario, applied: Sequence[int] | None = None) -> Trace:
-    """The offline bench through `WireModel.can(applied)`: what a HIL run must equal."""
+def offline_replay(scenario: Scenario, applied: Sequence[int] | None = None,
+                   scaling: AxisScaling | None = None) -> Trace:
+    """The offline bench through the wire model (`WireModel.can(applied)`, or with
+    `scaling` `WireModel.cia402`: one period of delay unless `applied` says otherwise):
+    what a HIL run must equal."""
     s = scenario
+    wire = WireModel.can(applied) if scaling is None else WireModel.cia402(scaling, applied)
     return run_closed_loop(build_controller(s.control), Plant(s.plant), s.control.reference(),
-                           s.duration, wire=WireModel.can(applied))
+                           s.duration, wire=wire)

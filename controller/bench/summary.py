@@ -78,6 +78,7 @@ class HilInfo:
     notice: str
     spin_us: float
     controller_cycles: int
+    drive_profile: str = "friction-hil"
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 from controller.bus.cia402 import AxisScaling
 from controller.bus.dbc import data_file
 from controller.bus.pdo import MappingEntry, PdoCodec
+from controller.bus.schedule import PeriodicFrame
 
 if TYPE_CHECKING:
     import canopen
@@ -113,3 +114,16 @@ def default_scaling(od: Any) -> AxisScaling:
                        int(default_value(od, RATED_TORQUE)),
                        float(default_value(od, FORCE_PER_TORQUE)),
                        int(default_value(od, MAX_TORQUE)))
+
+
+def cst_schedule(heartbeat_periods: int, sync_counter: bool = True
+                 ) -> tuple[PeriodicFrame, ...]:
+    """The frames of one CST cycle for bus-load figures: SYNC (with its counter byte),
+    the CST_PDOS, and both heartbeats every `heartbeat_periods` cycles (phases apart)."""
+    cycle = [PeriodicFrame("SYNC", 1 if sync_counter else 0)]
+    cycle += [PeriodicFrame(layout.name, sum(e.bits for e in layout.entries) // 8)
+              for layout in CST_PDOS]
+    period = max(1, heartbeat_periods)
+    cycle += [PeriodicFrame(f"HEARTBEAT[{who}]", 1, period, phase % period)
+              for phase, who in ((0, "drive"), (period // 2, "master"))]
+    return tuple(cycle)

@@ -282,21 +282,94 @@ def _used_mask(message: Message, page: int | None = None) -> int:
     return mask
 
 
+# ------------------------------------------------------- precompiled layouts
+
+class _Field(NamedTuple):
+    """One signal's place in the frame (read as a little-endian integer)."""
+
+    name: str
+    start: int
+    bits: int
+    signed: bool
+    raw_min: int
+    raw_max: int
+    width_mask: int
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """A message's signals, compiled from the DBC at import: encoding and decoding are
+    integer shifts and masks (about 2 us a frame instead of cantools' generic 7-10 us);
+    the DBC stays the one source (tests check them equal to cantools' on every frame)."""
+
+    frame_id: int
+    length: int
+    fields: tuple[_Field, ...]  # every signal (multiplexed ones included)
+    by_page: dict[int | None, tuple[_Field, ...]]  # the signals present on a page
+    used: dict[int | None, int]  # mask of the bits in use, per page
+
+
+def _layout(message: Message) -> _Layout:
+    def field(sig_name: str) -> _Field:
+        f = SIGNAL_FORMATS[(message.name, sig_name)]
+        return _Field(f.name, f.start, f.bits, f.signed, f.raw_min, f.raw_max,
+                      (1 << f.bits) - 1)
+
+    fields = tuple(field(s.name) for s in message.signals)
+    pages: set[int | None] = {None}
+    for sig in message.signals:
+        pages.update(sig.multiplexer_ids or ())
+    by_page = {page: tuple(field(s.name) for s in message.signals
+                           if not s.multiplexer_ids or page in s.multiplexer_ids)
+               for page in pages}
+    return _Layout(message.frame_id, message.length, fields, by_page,
+                   {page: _used_mask(message, page) for page in pages})
+
+
+_LAYOUTS: dict[str, _Layout] = {m.name: _layout(m) for m in DB.messages}
+_LAYOUT_BY_ID: dict[int, tuple[str, _Layout]] = {lay.frame_id: (name, lay)
+                                                 for name, lay in _LAYOUTS.items()}
+
+
+def _pack(layout: _Layout, raw: dict[str, int]) -> bytearray:
+    """The frame's bytes with `raw` signal values (each checked against its range; absent
+    ones are 0)."""
+    value = 0
+    for f in layout.fields:
+        r = raw.get(f.name, 0)
+        if not f.raw_min <= r <= f.raw_max:
+            raise OutOfRange(layout.frame_id, f"{f.name} raw {r} outside "
+                             f"[{f.raw_min}, {f.raw_max}]")
+        value |= (r & f.width_mask) << f.start
+    return bytearray(value.to_bytes(layout.length, "little"))
+
+
+def _unpack(fields: tuple[_Field, ...], value: int) -> dict[str, int]:
+    out = {}
+    for f in fields:
+        r = (value >> f.start) & f.width_mask
+        if f.signed and r >> (f.bits - 1):
+            r -= 1 << f.bits
+        out[f.name] = r
+    return out
+
+
 # ------------------------------------------------------------------------ encode
 
 
 def _encode(message_name: str, raw: dict[str, int]) -> Frame:
-    """Encode raw values with cantools; counters wrap modulo their width, CRC last."""
-    message = DB.get_message_by_name(message_name)
+    """Encode raw values (the precompiled layout); counters wrap modulo their width, CRC
+    last."""
+    layout = _LAYOUTS[message_name]
     for name in ("Tick", "Alive"):
         r = raw.get(name, 0)
         if isinstance(r, bool) or not isinstance(r, int):
-            raise OutOfRange(message.frame_id, f"{name} must be an integer, got {r!r}")
+            raise OutOfRange(layout.frame_id, f"{name} must be an integer, got {r!r}")
     values = {name: r % (1 << SIGNAL_FORMATS[(message_name, name)].bits)
               if name in ("Tick", "Alive") else r for name, r in raw.items()}
-    data = bytearray(message.encode({**values, "Crc": 0}, scaling=False, strict=True))
-    data[7] = frame_crc(message.frame_id, data)
-    return Frame(message.frame_id, bytes(data))
+    data = _pack(layout, values)
+    data[7] = frame_crc(layout.frame_id, data)
+    return Frame(layout.frame_id, bytes(data))
 
 
 def encode_feedback(fb: Feedback, *, saturate: bool = False) -> Frame:
@@ -362,26 +435,30 @@ def decode(arbitration_id: int, data: bytes, dlc: int | None = None, *,
     """
     if is_extended:
         raise UnknownId(arbitration_id, "extended (29-bit) ID; the matrix uses 11-bit IDs")
-    message = message_of(arbitration_id)
+    try:
+        name, layout = _LAYOUT_BY_ID[arbitration_id]
+    except KeyError:
+        raise UnknownId(arbitration_id, "arbitration ID not in the DBC") from None
     data = bytes(data)
-    if len(data) != message.length or (dlc is not None and dlc != len(data)):
+    if len(data) != layout.length or (dlc is not None and dlc != len(data)):
         raise WrongDlc(arbitration_id, f"got {len(data)} data bytes, DLC {dlc}; "
-                       f"expected {message.length}")
+                       f"expected {layout.length}")
     expected = frame_crc(arbitration_id, data)
     if data[7] != expected:
         raise BadCrc(arbitration_id, f"CRC byte 0x{data[7]:02X}, computed 0x{expected:02X}")
+    value = int.from_bytes(data, "little")
     page = None
-    if message.is_multiplexed():
-        fmt = SIGNAL_FORMATS[(message.name, "Page")]
+    if len(layout.by_page) > 1:
+        fmt = SIGNAL_FORMATS[(name, "Page")]
         page = fmt.extract(data)
         from_raw(fmt, page)  # an unknown page is OutOfRange
-    stray = int.from_bytes(data, "little") & ~_used_mask(message, page)
+    stray = value & ~layout.used[page]
     if stray:
         raise ReservedBits(arbitration_id, f"reserved bits set: mask 0x{stray:016X}")
-    raw = message.decode(data, decode_choices=False, scaling=False)
-    values = {name: from_raw(SIGNAL_FORMATS[(message.name, name)], int(r))
-              for name, r in raw.items()}
-    return _build(message.name, values)
+    raw = _unpack(layout.by_page[page], value)
+    raw.pop("Crc", None)
+    values = {sig: from_raw(SIGNAL_FORMATS[(name, sig)], r) for sig, r in raw.items()}
+    return _build(name, values)
 
 
 def _build(name: str, v: dict[str, float]) -> AnyFrame:

@@ -70,7 +70,7 @@ def bus_kwargs(interface: str | None = None, channel: str | None = None,
 
 
 NO_INTERFACE = ("no CAN interface given: pass --interface and --channel (e.g. --interface "
-                "socketcan --channel can0) or --config FILE (a python-can config file)")
+                "socketcan --channel can0) or --bus-config FILE (a python-can config file)")
 
 
 def open_bus(rcvbuf: int | None = None, **kwargs: Any) -> can.BusABC:

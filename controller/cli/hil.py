@@ -29,6 +29,12 @@ from controller.runtime.records import json_text
 def add_hil_arguments(p: argparse.ArgumentParser) -> None:
     add_scenario_arguments(p)
     g = p.add_argument_group("HIL")
+    g.add_argument("--drive", choices=("friction-hil", "cia402"), default="friction-hil",
+                   help="the profile both nodes speak: friction-hil (this project's DBC "
+                        "frames) or cia402 (CANopen CiA 402 cyclic synchronous torque: the "
+                        "emulator is a CiA 402 drive, the controller its master)")
+    g.add_argument("--node-id", type=int, default=5, metavar="ID",
+                   help="cia402: the emulated drive's node id (default 5)")
     g.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime",
                    help="realtime: the drive keeps its tick schedule and holds the last "
                         "command on a miss; lockstep: the drive waits for each tick's "
@@ -89,7 +95,8 @@ def config_from_args(args: argparse.Namespace) -> HilConfig:
         return HilConfig(scenario, args.mode, args.transport, args.channel, args.stale_cycles,
                          args.cmd_timeout_cycles, limits, args.spin_us, args.timeout,
                          args.pin_cpus, args.rt_priority, args.start_delay, args.plot,
-                         overruns=overruns, sentinel=args.sentinel)
+                         overruns=overruns, sentinel=args.sentinel, drive=args.drive,
+                         node_id=args.node_id)
     except ValueError as exc:
         raise CliError(str(exc)) from None
 

@@ -1,7 +1,7 @@
 """``python -m controller run|log|hil|inject|sentinel``: the processes of a HIL run.
 
     python -m controller run --interface socketcan --channel can0 --task step \\
-        --controller static --duration 60 [--config can.ini] [--set controller.NAME=VALUE] \\
+        --controller static --duration 60 [--bus-config can.ini] [--set controller.NAME=VALUE] \\
         [--stale-cycles 10] [--force-limit 100] [--x-min -3 --x-max 3 --v-max 2] \\
         [--log cycles.csv] [--summary controller.json]
 

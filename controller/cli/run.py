@@ -1,84 +1,199 @@
-"""``python -m controller run``: the controller node on a CAN bus (`controller.node`).
+"""``python -m controller run``: the controller node on a CAN bus (`controller.node`), with
+this project's frames (``--drive friction-hil``) or a CiA 402 drive over CANopen
+(``--drive cia402 --node-id N [--eds FILE]``), optionally from an axis configuration file
+(``--config axis.toml``, `controller.cli.axis_config`; flags win over the file).
 
-Imports the control law, the fixed-point step, the bus and the runtime only: nothing of
-the plant emulator, scipy or matplotlib is loaded by a controller that would run on a
-target.
+Imports the control law, the fixed-point step, the drive profiles, the bus and the
+runtime only: nothing of the plant emulator, scipy or matplotlib is loaded by a
+controller that would run on a target (the CiA 402 profile and canopen only with
+``--drive cia402``).
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
+import sys
 from pathlib import Path
+from typing import Any
 
 from controller.bus.options import add_bus_arguments, bus_from_args
 from controller.bus.transport import TransportError
 from controller.cli.args import add_control_arguments, control_from_args
-from controller.cli.errors import EXIT_CODES_HELP, CliError
+from controller.cli.axis_config import load_axis_config
+from controller.cli.errors import EXIT_CODES_HELP, EXIT_USAGE, PROG, CliError
+from controller.drives.base import DriveError
 from controller.node import ControllerNode, Limits, NodeConfig, parse_overrun
 from controller.runtime.process import run_node
 
+PROFILES = ("friction-hil", "cia402")
+log = logging.getLogger("controller")
+
+#: Options an axis configuration file may set, with the defaults they have without one.
+FILE_DEFAULTS: dict[str, Any] = {
+    "interface": None, "channel": None, "bitrate": None, "drive": "friction-hil",
+    "node_id": None, "master_id": 127, "eds": None, "fault_reset": False, "encoder": None,
+    "rated_torque": None, "force_per_torque": None, "task": None, "controller": "pid",
+    "arith": "float", "rate": 1000.0, "duration": None, "pe": [],
+    "force_limit": Limits.force, "x_min": Limits.x_min, "x_max": Limits.x_max,
+    "v_max": Limits.v_max, "stale_cycles": 10, "drive_heartbeat": 0.1,
+    "drive_heartbeat_timeout": 0.35, "master_heartbeat": 0.1,
+    "master_heartbeat_timeout": 0.35, "rpdo_timeout_cycles": 10,
+}
+
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
-    run = sub.add_parser("run", help="controller node (event-driven on FEEDBACK)",
+    run = sub.add_parser("run", help="controller node (event-driven on the drive's feedback)",
                          epilog=EXIT_CODES_HELP)
-    add_bus_arguments(run)
-    add_control_arguments(run)
-    duration = run._option_string_actions["--duration"]
-    duration.required, duration.default = False, None
-    duration.help = "stop after this much simulated time [s] (default: run until stopped)"
-    run.add_argument("--stale-cycles", type=int, default=10, metavar="CYCLES",
-                     help="latch a fault after this many periods without valid FEEDBACK "
-                          "(stopped or invalid; 1..127, default 10)")
-    run.add_argument("--stale-timeout", type=float, default=None, metavar="S",
-                     help="stale after S wall seconds instead (lockstep)")
-    run.add_argument("--lockstep", action="store_true",
-                     help="the drive waits for every answer (no wall-clock tick rate)")
-    run.add_argument("--force-limit", type=float, default=Limits.force, metavar="NEWTON",
-                     help=f"latch a fault when |u| exceeds this [N] (default {Limits.force:g}; "
-                          "the law saturates at controller.force_limit, 1 kN: the lower "
-                          "one bounds the command)")
-    run.add_argument("--x-min", type=float, default=Limits.x_min, metavar="METRE",
-                     help=f"latch a fault below this position [m] (default {Limits.x_min:g})")
-    run.add_argument("--x-max", type=float, default=Limits.x_max, metavar="METRE",
-                     help=f"latch a fault above this position [m] (default {Limits.x_max:g})")
-    run.add_argument("--v-max", type=float, default=Limits.v_max, metavar="M_PER_S",
-                     help=f"latch a fault above this |velocity| [m/s] (default "
-                          f"{Limits.v_max:g}); every limit lies inside the wire's +-4 m, "
-                          "+-4 m/s")
-    run.add_argument("--idle-exit", type=float, default=None, metavar="S",
-                     help="exit after S seconds without any frame")
-    run.add_argument("--log", type=Path, metavar="FILE", help="per-cycle record (CSV)")
-    run.add_argument("--summary", type=Path, metavar="FILE", help="run summary (JSON)")
-    run.add_argument("--ready", type=Path, metavar="FILE", help="create FILE once listening")
-    run.add_argument("--cpu", type=int, action="append", metavar="CPU",
-                     help="pin to this CPU (repeatable)")
-    run.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority (root)")
-    run.add_argument("--overrun", action="append", default=[], metavar="TICK:US",
-                     help="timing fault for tests: busy-wait US microseconds before "
-                          "answering TICK (repeatable)")
+    add_run_arguments(run)
     run.set_defaults(func=cmd_run)
 
 
+def add_run_arguments(run: argparse.ArgumentParser) -> None:
+    run.add_argument("--config", metavar="AXIS.TOML",
+                     help="axis configuration file (TOML: [bus], [drive], [controller], "
+                          "[safety]); flags given here win over it")
+    add_bus_arguments(run)
+    add_control_arguments(run)
+    for dest, help_text in (("task", "baseline task (or [controller] task in --config)"),
+                            ("duration", "stop after this much simulated time [s] "
+                                         "(default: run until stopped)")):
+        action = run._option_string_actions[f"--{dest}"]
+        action.required, action.help = False, help_text
+    g = run.add_argument_group("drive")
+    g.add_argument("--drive", choices=PROFILES,
+                   help="drive profile: friction-hil (this project's DBC frames, default) "
+                        "or cia402 (CANopen CiA 402 cyclic synchronous torque)")
+    g.add_argument("--node-id", type=int, metavar="ID", help="cia402: the drive's node id")
+    g.add_argument("--master-id", type=int, metavar="ID",
+                   help="cia402: the master's node id for its heartbeat (default 127)")
+    g.add_argument("--eds", metavar="FILE",
+                   help="cia402: the drive's EDS (default: this project's emulated drive)")
+    g.add_argument("--fault-reset", action="store_true", default=None,
+                   help="cia402: reset a drive that is in FAULT (else the run refuses)")
+    s = run.add_argument_group("safety")
+    s.add_argument("--stale-cycles", type=int, metavar="CYCLES",
+                   help="latch a fault after this many periods without valid feedback "
+                        "(stopped or invalid; 1..127, default 10)")
+    s.add_argument("--stale-timeout", type=float, default=None, metavar="S",
+                   help="stale after S wall seconds instead (lockstep)")
+    s.add_argument("--lockstep", action="store_true",
+                   help="the drive waits for every answer (friction-hil: no wall-clock "
+                        "tick rate; cia402: the master sends each SYNC after its command)")
+    s.add_argument("--force-limit", type=float, metavar="NEWTON",
+                   help=f"latch a fault when |u| exceeds this [N] (default {Limits.force:g}; "
+                        "the law saturates at controller.force_limit, 1 kN: the lower "
+                        "one bounds the command; cia402: the drive's 0x6072 is set just "
+                        "above it)")
+    s.add_argument("--x-min", type=float, metavar="METRE",
+                   help=f"latch a fault below this position [m] (default {Limits.x_min:g})")
+    s.add_argument("--x-max", type=float, metavar="METRE",
+                   help=f"latch a fault above this position [m] (default {Limits.x_max:g})")
+    s.add_argument("--v-max", type=float, metavar="M_PER_S",
+                   help=f"latch a fault above this |velocity| [m/s] (default "
+                        f"{Limits.v_max:g}); every limit lies inside what the wire "
+                        "carries")
+    s.add_argument("--idle-exit", type=float, default=None, metavar="S",
+                   help="exit after S seconds without any frame")
+    o = run.add_argument_group("outputs and process")
+    o.add_argument("--log", type=Path, metavar="FILE", help="per-cycle record (CSV)")
+    o.add_argument("--summary", type=Path, metavar="FILE", help="run summary (JSON)")
+    o.add_argument("--ready", type=Path, metavar="FILE", help="create FILE once listening")
+    o.add_argument("--cpu", type=int, action="append", metavar="CPU",
+                   help="pin to this CPU (repeatable)")
+    o.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority (root)")
+    o.add_argument("--overrun", action="append", default=[], metavar="TICK:US",
+                   help="timing fault for tests: busy-wait US microseconds before "
+                        "answering TICK (repeatable)")
+    for dest in ("controller", "arith", "rate"):  # None: not given, the file may say
+        run._option_string_actions[f"--{dest}"].default = None
+
+
+def merged(args: argparse.Namespace) -> argparse.Namespace:
+    """The command line over the axis configuration file over the defaults."""
+    file = load_axis_config(args.config) if args.config else {}
+    out = argparse.Namespace(**vars(args))
+    for dest, default in FILE_DEFAULTS.items():
+        given = getattr(args, dest, None)
+        if dest == "pe":
+            given = given or None
+        setattr(out, dest, given if given is not None else file.get(dest, default))
+    out.overrides = [*file.get("params", []), *args.overrides]  # the command line last
+    if out.task is None:
+        raise CliError("--task is required (or [controller] task in --config)")
+    return out
+
+
+def _cia402_settings(a: argparse.Namespace) -> Any:
+    from controller.bus.cia402 import AxisScaling
+    from controller.drives.canopen_setup import Cia402Settings
+
+    if a.node_id is None:
+        raise CliError("--drive cia402 needs --node-id N (or [drive] node_id in --config)")
+    scaling = None
+    given = [a.encoder is not None, a.rated_torque is not None, a.force_per_torque is not None]
+    if any(given):
+        if not all(given):
+            raise CliError("the axis scaling needs all of [drive] encoder, rated_torque and "
+                           "force_per_torque (or none: the EDS's)")
+        scaling = AxisScaling(a.encoder, a.rated_torque, a.force_per_torque)
+
+    def ms(seconds: float, name: str) -> int:
+        value = round(seconds * 1e3)
+        if abs(seconds * 1e3 - value) > 1e-6:
+            raise CliError(f"[safety] {name} = {seconds * 1e3:g} ms: CANopen heartbeats are "
+                           "whole milliseconds")
+        return value
+
+    return Cia402Settings(
+        a.node_id, Path(a.eds) if a.eds else None, a.master_id, scaling,
+        ms(a.drive_heartbeat, "drive_heartbeat"),
+        ms(a.drive_heartbeat_timeout, "drive_heartbeat_timeout"),
+        ms(a.master_heartbeat, "master_heartbeat"),
+        ms(a.master_heartbeat_timeout, "master_heartbeat_timeout"),
+        a.rpdo_timeout_cycles, fault_reset=bool(a.fault_reset), lockstep=a.lockstep)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
-    duration = args.duration
-    args.duration = duration if duration is not None else 1.0  # validated placeholder
-    spec = control_from_args(args)
+    a = merged(args)
+    duration = a.duration
+    a.duration = duration if duration is not None else 1.0  # validated placeholder
+    spec = control_from_args(a)
+    if a.drive != "cia402":
+        for flag, value in (("--node-id", a.node_id), ("--eds", a.eds)):
+            if value is not None:
+                raise CliError(f"{flag} is for --drive cia402 (this run uses {a.drive})")
     try:
+        limits = Limits(a.force_limit, a.x_min, a.x_max, a.v_max)
         cfg = NodeConfig(spec, round(duration * spec.rate_hz) if duration is not None
-                         else None, args.stale_cycles, args.stale_timeout,
-                         Limits(args.force_limit, args.x_min, args.x_max, args.v_max),
-                         args.idle_exit, dict(parse_overrun(o) for o in args.overrun),
-                         wall_clock_ticks=not args.lockstep)
+                         else None, a.stale_cycles, a.stale_timeout, limits, a.idle_exit,
+                         dict(parse_overrun(o) for o in a.overrun),
+                         wall_clock_ticks=not a.lockstep)
+        period_ns = round(1e9 * cfg.dt)
+        drive_factory = None
+        if a.drive == "cia402":
+            settings = _cia402_settings(a)
+            od = settings.object_dictionary()
+            scaling = settings.axis_scaling(od, limits.force)
+            from controller.drives.cia402 import Cia402Drive, wire_of
+
+            limits.check(wire_of(scaling))
+
+            def drive_factory(bus: Any) -> Any:
+                return Cia402Drive(bus, settings, period_ns, scaling, od)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     try:
-        bus = bus_from_args(args)
+        bus = bus_from_args(a)
     except TransportError as exc:
         raise CliError(str(exc)) from None
-    node = ControllerNode(bus, cfg)
+    node = ControllerNode(bus, cfg, drive_factory(bus) if drive_factory else None)
 
     def rearm() -> None:
         node.rearm_requested = True
 
-    return run_node(node, bus, rearm, args.ready, args.log, args.summary, args.cpu,
-                    args.rt_priority)
+    try:
+        return run_node(node, bus, rearm, a.ready, a.log, a.summary, a.cpu, a.rt_priority)
+    except DriveError as exc:
+        print(f"{PROG} run: error: the drive could not be brought up: {exc}", file=sys.stderr)
+        return EXIT_USAGE

@@ -14,6 +14,8 @@ from controller.bench.hil import HilConfig, offline_replay, run_hil
 from controller.law.registry import CONTROLLERS
 from controller.node import Limits
 
+pytestmark = pytest.mark.vcan  # CI also runs these in the vcan0 guest
+
 #: The float reference controller (the adaptive compensator; static until it is registered).
 FLOAT = "adaptive" if "adaptive" in CONTROLLERS else "static"
 WIDE = Limits(force=1e3, x_min=-3.9, x_max=3.9, v_max=3.9)  # equality, not supervision

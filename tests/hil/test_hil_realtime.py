@@ -49,6 +49,8 @@ from controller.bus.dbc import signal_format
 from controller.cli.hil import main_hil
 from controller.law.params import ControllerParams
 
+pytestmark = pytest.mark.vcan  # CI also runs these in the vcan0 guest
+
 CYCLES = 1000
 MISS_BUDGET = 0.001  # at most 0.1 % of the cycles late by the loop's fault
 PLATFORM_LIMIT = 0.05  # more cycles than this lost to platform stalls: nothing measured

@@ -10,8 +10,12 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from controller.bench.hil import Session
 from tests.readme_commands import argv, bench_argv, make_lines, readme_commands, shortened
+
+pytestmark = pytest.mark.vcan  # CI also runs these in the vcan0 guest
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -53,7 +57,7 @@ def test_the_two_node_commands_run_together_on_a_bus(hil_env, tmp_path) -> None:
     drive_cmd = next(c for c in readme_commands() if c.startswith("python -m plant_emulator"))
     ctrl_cmd = next(c for c in readme_commands() if c.startswith("python -m controller run"))
     with Session(tmp_path, hil_env.transport, log_frames=False) as sess:
-        bus = ["--config", str(sess.config)]
+        bus = ["--bus-config", str(sess.config)]
         procs = []
         for cmd in (ctrl_cmd, drive_cmd):  # the controller first: it answers FEEDBACK
             line = _rate(shortened(cmd, 2.0), hil_env)

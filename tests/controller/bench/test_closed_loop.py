@@ -80,3 +80,24 @@ def test_trace_csv_keeps_ten_significant_digits(tmp_path) -> None:
     for name in tr.names:
         assert np.allclose(back[name], tr[name], rtol=1e-9, atol=0.0), name
     assert dbc.signal_format("FEEDBACK", "Position").frac_bits == 21
+
+
+def test_the_cia402_wire_quantises_to_increments_and_per_mille_one_period_late() -> None:
+    """CST: x, v in whole increments, u as target torque in per mille (rounded half away
+    from zero, limited to 0x6072), applied one SYNC later (zero over the first period)."""
+    from controller.bus.cia402 import AxisScaling
+
+    scaling = AxisScaling(increments_per_m=10_000_000, rated_torque_mnm=100,
+                          force_per_torque=100.0, max_torque_permille=300)
+    tr = run_closed_loop(PID(dt=1e-3), Plant(), Reference(task("step")), 0.3,
+                         wire=WireModel.cia402(scaling))
+    inc = np.round(tr["x"] * 1e7)
+    assert np.array_equal(tr["x_meas"], inc / 1e7)
+    assert np.array_equal(tr["v_meas"], np.round(tr["v"] * 1e7) / 1e7)
+    expected = np.concatenate([[0.0], [scaling.force_n(scaling.torque_permille(u))
+                                       for u in tr["u"][:-1]]])
+    assert np.array_equal(tr["u_applied"], expected)
+    assert tr["u"][0] > 3.0 and tr["u_applied"][1] == 3.0  # the step saturates at 0x6072
+    delayed = run_closed_loop(PID(dt=1e-3), Plant(), Reference(task("step")), 0.3,
+                              wire=WireModel.cia402(scaling, applied=list(range(300))))
+    assert delayed["u_applied"][0] == 3.0  # replaying a record that applied tick k at k

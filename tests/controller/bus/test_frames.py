@@ -349,3 +349,53 @@ def test_huge_finite_values_saturate_or_raise_the_codecs_own_error(mag: float,
 def test_a_counter_that_is_not_an_integer_is_out_of_range(tick: object) -> None:
     with pytest.raises(OutOfRange, match="Tick must be an integer"):
         encode_feedback(Feedback(0.0, 0.0, tick), saturate=True)  # type: ignore[arg-type]
+
+
+# ------------------------------------------- the precompiled layouts against cantools
+
+from hypothesis import given as _given  # noqa: E402
+from hypothesis import settings as _settings  # noqa: E402
+from hypothesis import strategies as _st  # noqa: E402
+
+from controller.bus.crc import frame_crc as _crc  # noqa: E402
+from controller.bus.dbc import DB as _DB  # noqa: E402
+
+
+def _cantools_decode(arbitration_id: int, data: bytes) -> dict[str, int]:
+    raw = _DB.get_message_by_frame_id(arbitration_id).decode(data, decode_choices=False,
+                                                            scaling=False)
+    return {k: int(v) for k, v in raw.items() if k != "Crc"}
+
+
+@_settings(max_examples=3000, deadline=None)
+@_given(_st.sampled_from([m.frame_id for m in _DB.messages]), _st.binary(min_size=7,
+                                                                          max_size=7))
+def test_precompiled_decode_equals_cantools_on_any_frame(arbitration_id: int,
+                                                         body: bytes) -> None:
+    """Random payloads with a correct CRC: what the precompiled layout accepts decodes to
+    the values cantools reads from the same bytes."""
+    data = body + bytes([_crc(arbitration_id, body + b"\0")])
+    try:
+        got = frames.decode(arbitration_id, data)
+    except (frames.OutOfRange, frames.ReservedBits):
+        return
+    name = _DB.get_message_by_frame_id(arbitration_id).name
+    raw = _cantools_decode(arbitration_id, data)
+    expected = frames._build(name, {k: frames.from_raw(frames.SIGNAL_FORMATS[(name, k)], r)
+                                    for k, r in raw.items()})
+    assert got == expected
+
+
+@_settings(max_examples=2000, deadline=None)
+@_given(_st.floats(-4.5, 4.5), _st.floats(-4.5, 4.5), _st.integers(0, 10**6),
+        _st.floats(-4e4, 4e4), _st.integers(0, 10**6))
+def test_precompiled_encode_equals_cantools(x: float, v: float, tick: int, u: float,
+                                            alive: int) -> None:
+    fb = frames.encode_feedback(frames.Feedback(x, v, tick), saturate=True)
+    cmd = frames.encode_force_command(frames.ForceCommand(u, tick, alive), saturate=True)
+    for frame in (fb, cmd):
+        message = _DB.get_message_by_frame_id(frame.arbitration_id)
+        raw = _cantools_decode(frame.arbitration_id, frame.data)
+        reference = bytearray(message.encode({**raw, "Crc": 0}, scaling=False, strict=True))
+        reference[7] = _crc(frame.arbitration_id, reference)
+        assert bytes(reference) == frame.data

@@ -54,7 +54,7 @@ def test_bus_options_parse_into_a_bus(tmp_path: Path) -> None:
     p = argparse.ArgumentParser()
     add_bus_arguments(p)
     conf = write_bus_config(tmp_path / "bus.conf", {"interface": "virtual", "channel": "opt"})
-    bus = bus_from_args(p.parse_args(["--config", str(conf)]))
+    bus = bus_from_args(p.parse_args(["--bus-config", str(conf)]))
     try:
         assert bus.channel_info.startswith("Virtual")
     finally:

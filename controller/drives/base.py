@@ -1,0 +1,128 @@
+"""The seam between the controller node and a drive: what the node needs from any drive
+profile, in SI units.
+
+A profile (`controller.drives.own` for this project's DBC frames, `controller.drives.cia402`
+for CANopen CiA 402 cyclic synchronous torque) turns the frames of its bus into one
+`Sample` per control cycle (the drive's tick, position, velocity) and a force into the
+cycle's command; it reports what the drive says about itself as a peer fault, and it
+knows how to bring the drive up (`open`) and leave it safe (`close`: zero force first).
+The node (`controller.node`) owns the law, the limits, the fault latch and the records.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import can
+
+from controller.bus import frames
+from controller.bus.receiver import RxStats
+
+
+class DriveError(RuntimeError):
+    """The drive could not be brought up (the run cannot start): the message says which
+    step failed and what the drive answered."""
+
+
+@dataclass(frozen=True, slots=True)
+class Sample:
+    """One cycle's feedback: the drive's tick, position [m] and velocity [m/s] as the
+    wire carried them, when the node got it (`now_ns`) and when the kernel received its
+    last frame (mapped to the same clock)."""
+
+    tick: int
+    x: float
+    v: float
+    rx_ns: int
+    kernel_ns: int
+
+
+@dataclass(frozen=True)
+class WireRange:
+    """What a profile's frames can carry: |x| and |v| below these [m, m/s], |force| up to
+    `force` [N] (the command saturates there). `source` names the fields, for errors."""
+
+    x: float
+    v: float
+    force: float
+    source: str
+
+
+class NodeState(Protocol):
+    """What a profile may read of the node (for status and telemetry frames)."""
+
+    mode: frames.Mode
+    latched: frames.Fault
+
+    def take_flags(self) -> frames.Fault: ...
+    def telemetry(self) -> dict[str, float]: ...
+
+
+class Drive(Protocol):
+    """A drive profile on one bus."""
+
+    profile: str
+    wire: WireRange
+    feedback_name: str  # what the feedback is called in messages ("FEEDBACK", "TPDO1+2")
+    session_over: bool  # the profile ended the session (e.g. CiA 402 after a fault)
+
+    @property
+    def stats(self) -> RxStats: ...
+    @property
+    def tx(self) -> dict[str, int]: ...
+
+    def warm_up(self) -> None:
+        """Run every per-cycle path once off the bus (so cycle 0 is not slower)."""
+
+    def open(self) -> Sample | None:
+        """Bring the drive up (configure, enable); may return the first cycle's sample.
+        Raises `DriveError` when the drive refuses."""
+
+    def on_frame(self, msg: can.Message, rx_ns: int) -> Sample | None:
+        """Take one received frame; a complete, valid feedback gives a `Sample`."""
+
+    def take_peer_fault(self) -> str | None:
+        """Why the drive is no longer applying commands (its own fault or stop), once."""
+
+    def command(self, tick: int, force: float) -> None:
+        """Send the force [N] answering `tick` (saturated to the wire's range)."""
+
+    def after_cycle(self, tick: int, node: NodeState, latched_now: bool) -> None:
+        """Whatever else goes out in this cycle (status, telemetry, the next SYNC)."""
+
+    def next_timer_ns(self, now_ns: int, node: NodeState) -> int | None:
+        """When `on_timer` wants to run next (None: no timer)."""
+
+    def on_timer(self, now_ns: int, node: NodeState) -> None:
+        """Periodic work between frames (a faulted node's status heartbeat, ...)."""
+
+    def on_fault(self, node: NodeState, tick: int, immediate: bool) -> None:
+        """The node latched a fault at `tick`: zero force is commanded from now on.
+        `immediate`: the fault came between cycles (report it now, not after a command)."""
+
+    def rearm(self) -> bool:
+        """Prepare to run again after a latched fault; False if the profile cannot."""
+
+    def close(self, node: NodeState) -> None:
+        """Leave the drive safe: zero force first, then whatever the profile's shutdown
+        is. Never raises for a failed bus (it logs)."""
+
+    def invalid_note(self) -> str:
+        """Rejected feedback since the last valid one, for the stale fault's message."""
+
+
+def check_limits(force: float, x_min: float, x_max: float, v_max: float,
+                 wire: WireRange) -> None:
+    """Every limit must lie inside what the wire carries: a limit at or beyond it could
+    never trip, since the senders saturate (ValueError naming the limit)."""
+    checks = (("force limit", force, 0.0, wire.force, "N"),
+              ("x_max", x_max, -wire.x, wire.x, "m"),
+              ("x_min", x_min, -wire.x, wire.x, "m"),
+              ("v_max", v_max, 0.0, wire.v, "m/s"))
+    for name, value, lo, hi, unit in checks:
+        if not (math.isfinite(value) and lo < value < hi):
+            raise ValueError(f"{name} {value!r} {unit} must be finite and inside "
+                             f"({lo:g}, {hi:g}) {unit}, the range {wire.source} carries "
+                             "(a limit at or beyond it can never trip)")

@@ -1,0 +1,483 @@
+"""The ``cia402`` drive profile: the controller as CANopen master of a CiA 402 drive in
+cyclic synchronous torque (CST, modes of operation 10).
+
+Set-up (`open`) uses the canopen library once (`controller.drives.canopen_setup`): NMT
+reset communication and boot-up, identity and CST checks, PDO mapping, cycle period
+(0x60C2, 0x1006), heartbeats (0x1016, 0x1017), torque limit 0x6072, mode 10 confirmed on
+0x6061. Then the drive goes OPERATIONAL, the master's heartbeat and the SYNC start, and
+the state machine is walked to OPERATION ENABLED by the controlword of RPDO1, one step a
+cycle, with a timeout and a clear error at each refusal. The first cycle that reports
+OPERATION ENABLED is tick 0.
+
+The cycle (no canopen callbacks: frames are read from the bus and decoded by precompiled
+codecs, `controller.bus.pdo`): SYNC(k) -> the drive sends TPDO1 (statusword, position)
+and TPDO2 (velocity, torque) sampled at that SYNC -> `Sample(k)` -> the node's force goes
+out in RPDO1 (controlword 0x0F, target torque) and the drive applies it at SYNC k+1 (CiA
+301 synchronous RPDO: one period of delay). SYNC is periodic, timed by the interface
+(python-can's `send_periodic`: on SocketCAN the kernel's broadcast manager sends it, so
+no Python thread times the loop; other interfaces use a thread), or in lockstep sent by
+the master right after its command. The master counts the SYNCs it sees on the bus (on
+SocketCAN its raw socket receives the broadcast manager's frames; elsewhere set
+``receive_own_messages = True``), or those it sends in lockstep.
+
+Peer faults (the node latches PEER_FAULT): a statusword other than OPERATION ENABLED
+(fault bit included), an EMCY, the drive's heartbeat lost or not OPERATIONAL. On any
+latched fault, at exit, SIGTERM or Ctrl-C the master sends zero torque with "disable
+operation", waits (a few periods) for SWITCHED ON, and puts the drive in NMT
+PRE-OPERATIONAL: the session ends (`session_over`); a new run, with --fault-reset if the
+drive faulted, is the re-arm.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import can
+
+from controller.bus import cia402, cob
+from controller.bus.cia402 import AxisScaling, Command, State
+from controller.bus.pdo import PdoError
+from controller.bus.receiver import RxStats
+from controller.drives.base import DriveError, NodeState, Sample, WireRange
+from controller.drives.canopen_setup import Cia402Settings, Configured, configure
+from controller.runtime.timing import ClockMap, now_ns
+
+log = logging.getLogger("controller")
+
+PROFILE = "cia402"
+SHUTDOWN_WAIT_PERIODS = 5  # after "disable operation": cycles to see SWITCHED ON
+
+
+def wire_of(scaling: AxisScaling) -> WireRange:
+    """What CST's objects carry: int32 increments of position and velocity, the drive's
+    torque limit 0x6072."""
+    top = cia402.INT32_MAX / scaling.increments_per_m
+    return WireRange(top, top, scaling.max_force_n,
+                     "0x6064 / 0x606C (int32 increments) / 0x6071 up to 0x6072")
+
+
+@dataclass
+class _Cycle:
+    """The TPDOs of one SYNC as they arrive."""
+
+    sync: int  # SYNCs counted since the session's first
+    statusword: int | None = None
+    position: int | None = None
+    velocity: int | None = None
+    torque: int | None = None
+    kernel_ns: int = 0
+
+
+class Cia402Drive:
+    """The master of one CiA 402 drive on `bus`."""
+
+    profile = PROFILE
+    feedback_name = "TPDO1+2 feedback"
+
+    def __init__(self, bus: can.BusABC, settings: Cia402Settings, period_ns: int,
+                 scaling: AxisScaling, od: Any = None) -> None:
+        self.bus, self.s = bus, settings
+        self.period_ns = period_ns
+        self.dt = period_ns / 1e9
+        self.scaling = scaling
+        self.wire = wire_of(scaling)
+        self.od = od if od is not None else settings.object_dictionary()
+        self.node_id = settings.node_id
+        self.emcy_id = cob.emcy_id(self.node_id)
+        self.heartbeat_id = cob.heartbeat_id(self.node_id)
+        self.own_ids = {cob.rpdo_id(1, self.node_id), cob.heartbeat_id(settings.master_id),
+                        cob.NMT_ID, cob.SDO_RX_BASE + self.node_id}
+        self.cfg: Configured | None = None
+        self.clock = ClockMap()
+        self._stats = RxStats()
+        self._tx = {"RPDO1": 0, "SYNC": 0, "NMT": 0}
+        self.sync_task: Any = None
+        self.heartbeat_task: Any = None
+        self.network: Any = None
+        self.syncs = 0  # SYNCs of the session so far
+        self.last_counter: int | None = None
+        self.sync_counter = 0  # the next counter the master sends (lockstep)
+        self.tick0_sync: int | None = None  # the SYNC of tick 0
+        self.cycle: _Cycle | None = None
+        self.controlword = Command.DISABLE_VOLTAGE.word
+        self.state: State | None = None
+        self.statusword: int | None = None
+        self.peer_fault: str | None = None
+        self.last_heartbeat_ns: int | None = None
+        self.drive_nmt: cob.NmtState | None = None
+        self.emcy: list[tuple[int, int, str]] = []  # (tick or -1, code, text)
+        self.shutdown_pending = False
+        self.session_over = False
+        self.tick: int | None = None
+
+    # -------------------------------------------------------------- the protocol seam
+
+    @property
+    def stats(self) -> RxStats:
+        return self._stats
+
+    @property
+    def tx(self) -> dict[str, int]:
+        return dict(self._tx)
+
+    def warm_up(self) -> None:
+        from controller.bus import eds
+
+        rpdo, tpdo1, tpdo2 = (eds.codec(self.od, layout) for layout in eds.CST_PDOS)
+        tpdo1.decode(tpdo1.encode(0x0237, 0))
+        tpdo2.decode(tpdo2.encode(0, 0))
+        rpdo.encode(0x0F, self.scaling.torque_permille(0.0))
+        cia402.state_of(0x0237)
+        cob.decode_sync(cob.sync_data(1))
+        self.clock.to_mono_ns(time.time())
+
+    def open(self) -> Sample | None:
+        """Configure by SDO, start the cycle, walk to OPERATION ENABLED; the sample of
+        tick 0. DriveError if the drive refuses any step."""
+        import canopen
+
+        self.network = network = canopen.Network(self.bus)
+        node = network.add_node(self.node_id, self.od)
+        network.connect()  # the bus is ours: this only starts canopen's notifier thread
+        try:
+            self.cfg = configure(network, node, self.s, self.dt, self.scaling)
+        finally:
+            network.notifier.stop(2.0)  # from here the cycle reads the bus itself
+            network.notifier = None
+        self.statusword = self.cfg.statusword
+        self.state = cia402.state_of(self.cfg.statusword)
+        self._send_nmt(cob.NmtCommand.START)
+        self.heartbeat_task = self.bus.send_periodic(
+            can.Message(arbitration_id=cob.heartbeat_id(self.s.master_id),
+                        data=cob.heartbeat_data(cob.NmtState.OPERATIONAL),
+                        is_extended_id=False), self.s.master_heartbeat_ms / 1e3)
+        if not self.s.lockstep:
+            self._start_sync()
+        else:
+            self._send_sync()
+        return self._walk()
+
+    def on_frame(self, msg: can.Message, rx_ns: int) -> Sample | None:
+        self._stats.received += 1
+        can_id = msg.arbitration_id
+        if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
+            self._reject("NotClassicCan", f"0x{can_id:X}: not a classic data frame")
+            return None
+        if msg.is_fd:
+            self._reject("NotClassicCan", f"0x{can_id:03X}: CAN FD frame")
+            return None
+        cfg = self.cfg
+        data = msg.data
+        try:
+            if can_id == cob.SYNC_ID:
+                if not self.s.lockstep:
+                    self._on_sync(cob.decode_sync(data), msg)
+                else:
+                    self._stats.ignored_own += 1  # our own SYNC (the udp transport echoes)
+                return None
+            if cfg is not None and can_id == cfg.tpdo1_id:
+                return self._on_tpdo(1, cfg.tpdo1.decode(data), msg, rx_ns)
+            if cfg is not None and can_id == cfg.tpdo2_id:
+                return self._on_tpdo(2, cfg.tpdo2.decode(data), msg, rx_ns)
+            if can_id == self.emcy_id:
+                self._on_emcy(cob.Emcy.decode(data))
+                return None
+            if can_id == self.heartbeat_id:
+                self._on_heartbeat(cob.decode_heartbeat(data), rx_ns)
+                return None
+        except (cob.CobError, PdoError) as exc:
+            self._reject("WrongDlc" if isinstance(exc, PdoError) else "BadFrame", str(exc))
+            return None
+        if can_id in self.own_ids:
+            self._stats.ignored_own += 1
+        else:
+            self._stats.accepted += 1  # other nodes' traffic (SDO answers, ...): not ours
+        return None
+
+    def take_peer_fault(self) -> str | None:
+        fault, self.peer_fault = self.peer_fault, None
+        return fault
+
+    def command(self, tick: int, force: float) -> None:
+        assert self.cfg is not None
+        word = Command.ENABLE_OPERATION.word if not self.shutdown_pending else \
+            cia402.DISABLE_OPERATION.word
+        self._send_rpdo(word, self.scaling.torque_permille(force))
+
+    def after_cycle(self, tick: int, node: NodeState, latched_now: bool) -> None:
+        if self.shutdown_pending:
+            self._shutdown("the controller latched a fault")
+        elif self.s.lockstep:
+            self._send_sync()
+
+    def next_timer_ns(self, now: int, node: NodeState) -> int | None:
+        if self.last_heartbeat_ns is None or self.session_over:
+            return None
+        return self.last_heartbeat_ns + self.s.drive_heartbeat_timeout_ms * 1_000_000
+
+    def on_timer(self, now: int, node: NodeState) -> None:
+        if (self.last_heartbeat_ns is not None and not self.session_over
+                and now - self.last_heartbeat_ns > self.s.drive_heartbeat_timeout_ms * 1e6):
+            self._peer(f"no heartbeat from the drive for "
+                       f"{(now - self.last_heartbeat_ns) / 1e6:.0f} ms (timeout "
+                       f"{self.s.drive_heartbeat_timeout_ms} ms)")
+            self.last_heartbeat_ns = None  # reported once
+        if self.shutdown_pending:
+            self._shutdown("the controller latched a fault")
+
+    def on_fault(self, node: NodeState, tick: int, immediate: bool) -> None:
+        """Any latched fault ends the session: zero torque with "disable operation" now
+        (between cycles) or right after this cycle's (zero) command."""
+        self.shutdown_pending = True
+        if immediate:
+            self._shutdown("the controller latched a fault")
+
+    def rearm(self) -> bool:
+        return False  # a new run (with --fault-reset) re-arms a CiA 402 session
+
+    def invalid_note(self) -> str:
+        rejected = self._stats.rejected
+        return f", rejected frames {dict(rejected)}" if rejected else ""
+
+    def close(self, node: NodeState) -> None:
+        """Zero torque + disable operation, NMT pre-operational, stop SYNC and heartbeat."""
+        try:
+            if self.cfg is not None and not self.session_over:
+                self._shutdown("the controller is leaving")
+        except (can.CanError, OSError) as exc:
+            log.error("controller: could not leave the drive safe: %s", exc)
+        finally:
+            for task in (self.sync_task, self.heartbeat_task):
+                if task is not None:
+                    try:
+                        task.stop()
+                    except (can.CanError, OSError) as exc:
+                        log.error("controller: could not stop a periodic frame: %s", exc)
+            self.sync_task = self.heartbeat_task = None
+
+    # -------------------------------------------------------------- sending
+
+    def _send(self, can_id: int, data: bytes, name: str) -> None:
+        self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+        self._tx[name] += 1
+
+    def _send_rpdo(self, controlword: int, torque: int) -> None:
+        assert self.cfg is not None
+        self.controlword = controlword
+        self._send(self.cfg.rpdo_id, self.cfg.rpdo.encode(controlword, torque), "RPDO1")
+
+    def _send_nmt(self, command: cob.NmtCommand) -> None:
+        self._send(cob.NMT_ID, cob.nmt_frame(command, self.node_id), "NMT")
+
+    def _sync_frames(self) -> list[can.Message]:
+        overflow = self.cfg.sync_overflow if self.cfg else 0
+        counters = range(1, overflow + 1) if overflow else [None]
+        return [can.Message(arbitration_id=cob.SYNC_ID, data=cob.sync_data(c),
+                            is_extended_id=False) for c in counters]
+
+    def _start_sync(self) -> None:
+        self.sync_task = self.bus.send_periodic(self._sync_frames(), self.dt)
+
+    def _send_sync(self) -> None:
+        """Lockstep: one SYNC now (with the next counter); a new cycle begins."""
+        overflow = self.cfg.sync_overflow if self.cfg else 0
+        counter = None
+        if overflow:
+            self.sync_counter = self.sync_counter % overflow + 1
+            counter = self.sync_counter
+        self._send(cob.SYNC_ID, cob.sync_data(counter), "SYNC")
+        self._new_cycle(1, now_ns())
+
+    # -------------------------------------------------------------- receiving
+
+    def _reject(self, reason: str, detail: str) -> None:
+        self._stats.rejected[reason] = self._stats.rejected.get(reason, 0) + 1
+        if self._stats.rejected[reason] <= 20:
+            log.warning("controller: rejected %s [%s]", detail, reason)
+
+    def _on_sync(self, counter: int | None, msg: can.Message) -> None:
+        self._stats.accepted += 1
+        step = 1
+        overflow = self.cfg.sync_overflow if self.cfg else 0
+        if counter is not None and self.last_counter is not None and overflow:
+            step = (counter - self.last_counter) % overflow or overflow
+            if step > 1:
+                self._stats.lost += step - 1
+                self._stats.skips += 1
+        self.last_counter = counter
+        kernel = self.clock.to_mono_ns(msg.timestamp) if msg.timestamp else now_ns()
+        self._new_cycle(step, kernel)
+
+    def _new_cycle(self, step: int, kernel_ns: int) -> None:
+        c = self.cycle
+        if c is not None and c.velocity is None and self.tick0_sync is not None:
+            self._reject("Incomplete", f"TPDOs of SYNC {c.sync - self.tick0_sync} incomplete "
+                         "when the next SYNC came")
+        self.syncs += step
+        self.cycle = _Cycle(self.syncs, kernel_ns=kernel_ns)
+
+    def _on_tpdo(self, n: int, values: tuple[Any, ...], msg: can.Message, rx_ns: int
+                 ) -> Sample | None:
+        c = self.cycle
+        if c is None:
+            self._reject("Unexpected", f"TPDO{n} before any SYNC")
+            return None
+        if n == 1:
+            if c.statusword is not None:
+                self._reject("Repeated", f"TPDO1 twice after SYNC {c.sync}")
+                return None
+            c.statusword, c.position = int(values[0]), int(values[1])
+            self._on_statusword(c.statusword)
+            return None
+        if c.statusword is None or c.velocity is not None:
+            self._reject("Unexpected", f"TPDO2 without its TPDO1 after SYNC {c.sync}")
+            return None
+        self._stats.accepted += 2
+        c.velocity, c.torque = int(values[0]), int(values[1])
+        if self.tick0_sync is None:
+            return None  # still walking (`_walk` reads the cycle)
+        assert c.position is not None
+        tick = c.sync - self.tick0_sync
+        self.tick = tick
+        kernel = self.clock.to_mono_ns(msg.timestamp) if msg.timestamp else rx_ns
+        return Sample(tick, self.scaling.metres(c.position), self.scaling.metres(c.velocity),
+                      rx_ns, kernel)
+
+    def _on_statusword(self, word: int) -> None:
+        state = cia402.state_of(word)
+        if state is not self.state or word != self.statusword:
+            log.info("controller: drive statusword 0x%04X (%s)", word,
+                     state.label if state else "no state")
+        self.state, self.statusword = state, word
+        if self.tick0_sync is not None and not self.session_over and \
+                state is not State.OPERATION_ENABLED:
+            self._peer(f"the drive left OPERATION ENABLED: statusword 0x{word:04X} "
+                       f"({state.label if state else 'no state'})")
+
+    def _on_emcy(self, e: cob.Emcy) -> None:
+        self._stats.accepted += 1
+        text = cia402.error_text(e.code)
+        self.emcy.append((self.tick if self.tick is not None else -1, e.code, text))
+        if e.code == 0:
+            log.info("controller: drive EMCY 0x0000 (error reset)")
+            return
+        log.error("controller: drive EMCY 0x%04X (%s), error register 0x%02X", e.code, text,
+                  e.register)
+        self._peer(f"the drive sent EMCY 0x{e.code:04X} ({text}), error register "
+                   f"0x{e.register:02X}")
+
+    def _on_heartbeat(self, state: cob.NmtState, rx_ns: int) -> None:
+        self._stats.accepted += 1
+        self.last_heartbeat_ns = rx_ns
+        if state is not self.drive_nmt:
+            log.info("controller: drive NMT state %s", state.name)
+        self.drive_nmt = state
+        if self.tick0_sync is not None and not self.session_over and \
+                state is not cob.NmtState.OPERATIONAL:
+            self._peer(f"the drive's heartbeat reports NMT {state.name}")
+
+    def _peer(self, reason: str) -> None:
+        if self.peer_fault is None:
+            self.peer_fault = reason
+
+    # -------------------------------------------------------------- walk and shutdown
+
+    def _walk(self) -> Sample:
+        """Cycle RPDO1 with zero torque, stepping the controlword by the statusword, until
+        a complete cycle reports OPERATION ENABLED: its sample is tick 0."""
+        last_state, since = self.state, time.monotonic()
+        sent_for = -1
+        deadline_boot = time.monotonic() + max(1.0, 50 * self.dt)
+        while True:
+            msg = self.bus.recv(0.05)
+            now = time.monotonic()
+            if msg is not None:
+                self.on_frame(msg, now_ns())
+            c = self.cycle
+            if self.peer_fault is not None:  # an EMCY while enabling
+                if not self.s.fault_reset:
+                    raise DriveError(f"while enabling: {self.peer_fault}; find the cause, "
+                                     "then run with --fault-reset to reset it")
+                self.peer_fault = None  # the walk resets the fault
+            if c is None or c.velocity is None:
+                if self.syncs == 0 and now > deadline_boot:
+                    raise DriveError("no SYNC seen on the bus: the master must receive its "
+                                     "own SYNC (SocketCAN does; on other interfaces set "
+                                     "receive_own_messages = True in the bus config)")
+                if c is not None and c.statusword is None and now - since > \
+                        self.s.step_timeout_s:
+                    raise DriveError(f"no TPDO from node {self.node_id} for "
+                                     f"{self.s.step_timeout_s:g} s after NMT start")
+                continue
+            if c.sync == sent_for:
+                continue  # answered this cycle already
+            state = self.state
+            if state is State.OPERATION_ENABLED:
+                self.tick0_sync = c.sync
+                self.tick = 0
+                assert c.position is not None and c.velocity is not None
+                log.info("controller: drive in OPERATION ENABLED (CST); tick 0")
+                rx = now_ns()
+                return Sample(0, self.scaling.metres(c.position),
+                              self.scaling.metres(c.velocity), rx, c.kernel_ns or rx)
+            if state is not last_state:
+                last_state, since = state, now
+            elif now - since > self.s.step_timeout_s:
+                raise DriveError(self._refusal(state, c.statusword))
+            cmd = cia402.walk_command(state) if state is not None else None
+            if state in (State.FAULT, State.FAULT_REACTION_ACTIVE) and not self.s.fault_reset:
+                raise DriveError(f"the drive went to {state.label} while enabling "
+                                 f"(statusword 0x{c.statusword:04X}); run with --fault-reset "
+                                 "to reset it")
+            word = cmd.word if cmd is not None else self.controlword
+            if cmd is Command.FAULT_RESET and self.controlword & cia402.CW_FAULT_RESET_BIT:
+                word = Command.DISABLE_VOLTAGE.word  # bit 7 low first: a rising edge next
+            self._send_rpdo(word, 0)
+            sent_for = c.sync
+            if self.s.lockstep:
+                self._send_sync()
+
+    def _refusal(self, state: State | None, word: int | None) -> str:
+        cmd = cia402.command_of(self.controlword)
+        return (f"the drive stayed in {state.label if state else 'no state'} for "
+                f"{self.s.step_timeout_s:g} s after controlword 0x{self.controlword:04X} "
+                f"({cmd.name if cmd else 'no command'}): statusword 0x{word or 0:04X}"
+                + (f"; EMCY {self.emcy[-1][1]:04X} ({self.emcy[-1][2]})" if self.emcy else ""))
+
+    def _shutdown(self, why: str) -> None:
+        """Zero torque + disable operation, see SWITCHED ON (a few periods), then NMT
+        pre-operational; the session is over."""
+        if self.session_over:
+            return
+        self.session_over = True
+        self.shutdown_pending = False
+        assert self.cfg is not None
+        log.warning("controller: %s: zero torque, disable operation, NMT pre-operational",
+                    why)
+        self._send_rpdo(cia402.DISABLE_OPERATION.word, 0)
+        end = time.monotonic() + max(SHUTDOWN_WAIT_PERIODS * self.dt, 0.05)
+        if self.s.lockstep:
+            self._send_sync()
+        while time.monotonic() < end and self.state is State.OPERATION_ENABLED:
+            msg = self.bus.recv(max(0.0, end - time.monotonic()))
+            if msg is not None:
+                self.on_frame(msg, now_ns())
+        log.info("controller: drive statusword 0x%04X (%s) after disable operation",
+                 self.statusword or 0, self.state.label if self.state else "no state")
+        self._send_nmt(cob.NmtCommand.ENTER_PRE_OPERATIONAL)
+        if self.sync_task is not None:
+            self.sync_task.stop()
+            self.sync_task = None
+
+
+def summary_extra(drive: Cia402Drive) -> dict[str, object]:
+    """The profile's part of controller.json: EMCY seen, the last statusword and state."""
+    return {"emcy": [{"tick": t, "code": c, "text": x} for t, c, x in drive.emcy],
+            "statusword": drive.statusword,
+            "state": drive.state.label if drive.state else None,
+            "sync_overflow": drive.cfg.sync_overflow if drive.cfg else None,
+            "torque_limit_permille": drive.scaling.max_torque_permille,
+            "newton_per_permille": drive.scaling.newton_per_permille}
