@@ -2,7 +2,7 @@
 synchronous torque: which objects the PDOs carry, as codecs built from an object
 dictionary.
 
-The EDS describes the emulated drive (`plant_emulator.cia402`); the master configures any
+The EDS describes the emulated drive (`plant_emulator.cia402_drive`); the master configures any
 CiA 402 drive, emulated or real, with `CST_PDOS` (RPDO1 controlword + target torque;
 TPDO1 statusword + position actual; TPDO2 velocity actual + torque actual; transmission
 type 1: every SYNC), which are also the EDS's defaults.
@@ -32,11 +32,12 @@ INTERPOLATION_PERIOD = 0x60C2
 ERROR_CODE, QUICK_STOP_OPTION, FAULT_REACTION_OPTION = 0x603F, 0x605A, 0x605E
 QUICK_STOP_DECELERATION = 0x6085
 DEVICE_TYPE, ERROR_REGISTER, ERROR_HISTORY = 0x1000, 0x1001, 0x1003
-SYNC_COB_ID, CYCLE_PERIOD, SYNC_OVERFLOW = 0x1005, 0x1006, 0x1019
+SYNC_COB_ID, CYCLE_PERIOD, EMCY_COB_ID, SYNC_OVERFLOW = 0x1005, 0x1006, 0x1014, 0x1019
 HEARTBEAT_CONSUMER, HEARTBEAT_PRODUCER = 0x1016, 0x1017
 #: Manufacturer objects of this EDS: the axis scaling and the drive's supervision.
 INCREMENTS_PER_M, FORCE_PER_TORQUE = 0x2000, 0x2001
 RPDO_TIMEOUT_PERIODS, SYNC_LOSS_PERIODS, CYCLE_DIAGNOSTICS = 0x2002, 0x2003, 0x2010
+STANDSTILL_WINDOW = 0x2004  # |velocity| [increments/s] at which a stop ramp has ended
 RPDO_COM, RPDO_MAP, TPDO_COM, TPDO_MAP = 0x1400, 0x1600, 0x1800, 0x1A00
 #: Transmission type 1: a TPDO goes out on every SYNC; an RPDO acts at the next SYNC.
 SYNCHRONOUS = 1
