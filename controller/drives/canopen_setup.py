@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -156,17 +157,26 @@ def configure(network: Any, node: Any, s: Cia402Settings, dt: float,
     cycle, heartbeat, torque limit and PDO objects, set mode 10 and see it confirmed
     (0x6061). The drive ends in PRE-OPERATIONAL, its state machine where it was (a
     drive found in FAULT is reset only with `fault_reset`)."""
-    import canopen
 
     od = node.object_dictionary
     log.info("controller: CANopen: NMT reset communication of node %d", s.node_id)
-    node.nmt.send_command(int(cob.NmtCommand.RESET_COMMUNICATION))
+    booted = threading.Event()
+
+    def on_heartbeat(_can_id: int, data: bytes, _timestamp: float) -> None:
+        if len(data) == 1 and data[0] == cob.NmtState.BOOT_UP:
+            booted.set()
+
+    # listen before the command: the boot-up can come back before canopen's
+    # wait_for_bootup() would start waiting (it misses a boot-up that came first)
+    network.subscribe(cob.heartbeat_id(s.node_id), on_heartbeat)
     try:
-        node.nmt.wait_for_bootup(s.boot_timeout_s)
-    except canopen.nmt.NmtError as exc:
-        raise DriveError(f"no boot-up from node {s.node_id} within {s.boot_timeout_s:g} s "
-                         "after NMT reset communication: is the drive powered and on this "
-                         "bus, and are its node id and bitrate right?") from exc
+        node.nmt.send_command(int(cob.NmtCommand.RESET_COMMUNICATION))
+        if not booted.wait(s.boot_timeout_s):
+            raise DriveError(f"no boot-up from node {s.node_id} within {s.boot_timeout_s:g} "
+                             "s after NMT reset communication: is the drive powered and on "
+                             "this bus, and are its node id and bitrate right?")
+    finally:
+        network.unsubscribe(cob.heartbeat_id(s.node_id), on_heartbeat)
     device = _read(node, eds.DEVICE_TYPE, what="device type")
     if device & 0xFFFF != 402:
         raise DriveError(f"node {s.node_id} is not a CiA 402 drive: 0x1000 device type = "

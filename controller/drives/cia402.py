@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -150,10 +151,7 @@ class Cia402Drive:
         self.statusword = self.cfg.statusword
         self.state = cia402.state_of(self.cfg.statusword)
         self._send_nmt(cob.NmtCommand.START)
-        self.heartbeat_task = self.bus.send_periodic(
-            can.Message(arbitration_id=cob.heartbeat_id(self.s.master_id),
-                        data=cob.heartbeat_data(cob.NmtState.OPERATIONAL),
-                        is_extended_id=False), self.s.master_heartbeat_ms / 1e3)
+        self.start_heartbeat()
         if not self.s.lockstep:
             self._start_sync()
         else:
@@ -277,6 +275,14 @@ class Cia402Drive:
         counters = range(1, overflow + 1) if overflow else [None]
         return [can.Message(arbitration_id=cob.SYNC_ID, data=cob.sync_data(c),
                             is_extended_id=False) for c in counters]
+
+    def start_heartbeat(self) -> None:
+        """The master's heartbeat (OPERATIONAL) every master_heartbeat_ms, timed by the
+        interface like the SYNC."""
+        self.heartbeat_task = self.bus.send_periodic(
+            can.Message(arbitration_id=cob.heartbeat_id(self.s.master_id),
+                        data=cob.heartbeat_data(cob.NmtState.OPERATIONAL),
+                        is_extended_id=False), self.s.master_heartbeat_ms / 1e3)
 
     def _start_sync(self) -> None:
         self.sync_task = self.bus.send_periodic(self._sync_frames(), self.dt)
@@ -458,19 +464,25 @@ class Cia402Drive:
         log.warning("controller: %s: zero torque, disable operation, NMT pre-operational",
                     why)
         self._send_rpdo(cia402.DISABLE_OPERATION.word, 0)
-        end = time.monotonic() + max(SHUTDOWN_WAIT_PERIODS * self.dt, 0.05)
-        if self.s.lockstep:
+        wait = max(SHUTDOWN_WAIT_PERIODS * self.dt, 0.05)
+        if self.s.lockstep:  # the TPDOs of the SYNC already sent first, then one more SYNC
+            self._receive_until(lambda: self.cycle is None or self.cycle.velocity is not None,
+                                wait)
             self._send_sync()
-        while time.monotonic() < end and self.state is State.OPERATION_ENABLED:
-            msg = self.bus.recv(max(0.0, end - time.monotonic()))
-            if msg is not None:
-                self.on_frame(msg, now_ns())
+        self._receive_until(lambda: self.state is not State.OPERATION_ENABLED, wait)
         log.info("controller: drive statusword 0x%04X (%s) after disable operation",
                  self.statusword or 0, self.state.label if self.state else "no state")
         self._send_nmt(cob.NmtCommand.ENTER_PRE_OPERATIONAL)
         if self.sync_task is not None:
             self.sync_task.stop()
             self.sync_task = None
+
+    def _receive_until(self, done: Callable[[], bool], seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while not done() and time.monotonic() < end:
+            msg = self.bus.recv(max(0.0, end - time.monotonic()))
+            if msg is not None:
+                self.on_frame(msg, now_ns())
 
 
 def summary_extra(drive: Cia402Drive) -> dict[str, object]:
