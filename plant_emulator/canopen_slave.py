@@ -102,6 +102,7 @@ class CanopenSlave:
         self.rpdos: dict[int, PdoChannel] = {}
         self.tpdos: list[PdoChannel] = []
         self.tpdo_due: list[int] = []
+        self._tpdo_names: list[str] = []
         #: Objects served live by SDO (index, sub) -> value; the profile adds its own.
         self.live: dict[tuple[int, int], Callable[[], Any]] = {
             (eds.ERROR_CODE, 0): lambda: self.error_code,
@@ -140,6 +141,7 @@ class CanopenSlave:
         self.rpdos = {ch.cob_id: ch for ch in channels if ch.kind == "RPDO"}
         self.tpdos = [ch for ch in channels if ch.kind == "TPDO"]
         self.tpdo_due = [0] * len(self.tpdos)
+        self._tpdo_names = [ch.name for ch in self.tpdos]
         hb = o.get(eds.HEARTBEAT_CONSUMER, 1)
         node, ms = hb >> 16 & 0x7F, hb & 0xFFFF
         if (node, ms) != (self.hb_node, self.hb_ms):
@@ -184,12 +186,14 @@ class CanopenSlave:
 
     def send_tpdos(self, values: list[Callable[[], tuple[Any, ...]]]) -> None:
         """The TPDOs due at this SYNC (transmission type n: every n-th SYNC)."""
+        due, counts = self.tpdo_due, self.tx_counts
         for i, ch in enumerate(self.tpdos):
-            self.tpdo_due[i] += 1
-            if self.tpdo_due[i] >= ch.trans_type:
-                self.tpdo_due[i] = 0
+            due[i] += 1
+            if due[i] >= ch.trans_type:
+                due[i] = 0
                 self.send(ch.cob_id, ch.codec.encode(*values[i]()))
-                self.tx_counts[ch.name] = self.tx_counts.get(ch.name, 0) + 1
+                name = self._tpdo_names[i]
+                counts[name] = counts.get(name, 0) + 1
 
     def error(self, code: int) -> None:
         """A new error: 0x603F, 0x1001 (generic, communication), 0x1003, then EMCY."""

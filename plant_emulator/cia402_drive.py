@@ -42,6 +42,7 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from operator import attrgetter
 from pathlib import Path
 from typing import Any, Literal
 
@@ -71,6 +72,15 @@ FAULT_REASONS = {cia402.ERR_RPDO_TIMEOUT: "rpdo_timeout", cia402.ERR_SYNC_LOST: 
                  cia402.ERR_COMMUNICATION: "nmt_left_operational"}
 RAMPS = (State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE)
 POWERED = (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE)
+#: TPDO objects the drive holds as attributes (sampled at the SYNC, or live).
+SAMPLED = {(eds.STATUSWORD, 0): "statusword", (eds.POSITION_ACTUAL, 0): "pos",
+           (eds.VELOCITY_ACTUAL, 0): "vel", (eds.TORQUE_ACTUAL, 0): "torque",
+           (eds.TARGET_TORQUE, 0): "target", (eds.CONTROLWORD, 0): "controlword",
+           (eds.ERROR_CODE, 0): "error_code", (eds.ERROR_REGISTER, 0): "error_register"}
+#: statusword_of per (state, warning, internal limit), computed once (enum flags are slow).
+STATUSWORDS = {(s, w, i): cia402.statusword_of(s, warning=w, internal_limit=i,
+                                               follows_target=True)
+               for s in State for w in (False, True) for i in (False, True)}
 MODE_OF = {State.OPERATION_ENABLED: Mode.RUN, State.QUICK_STOP_ACTIVE: Mode.SAFE_STOP,
            State.FAULT_REACTION_ACTIVE: Mode.FAULT, State.FAULT: Mode.FAULT}
 
@@ -203,12 +213,15 @@ class Cia402Drive(CanopenSlave):
         return o.get(eds.INTERPOLATION_PERIOD, 1), o.get(eds.INTERPOLATION_PERIOD, 2)
 
     def _tpdo_getters(self, ch: PdoChannel) -> Callable[[], tuple[Any, ...]]:
-        """The values of a TPDO: the sample of this SYNC, live values, else the object."""
-        sampled = {(eds.STATUSWORD, 0): lambda: self.statusword,
-                   (eds.POSITION_ACTUAL, 0): lambda: self.pos,
-                   (eds.VELOCITY_ACTUAL, 0): lambda: self.vel}
-        getters = [sampled.get(key) or self.live.get(key)
-                   or (lambda key=key: self.objects[key]) for key in ch.objects]
+        """The values of a TPDO: the sample of this SYNC and the drive's live values as
+        attributes (one `attrgetter` call), else the object's value."""
+        names = [SAMPLED.get(key) for key in ch.objects]
+        if all(names):
+            get = attrgetter(*names)
+            return (lambda: get(self)) if len(names) > 1 else lambda: (get(self),)
+        getters = [(lambda n=n: getattr(self, n)) if n else
+                   self.live.get(key) or (lambda key=key: self.objects[key])
+                   for n, key in zip(names, ch.objects, strict=True)]
         return lambda: tuple(g() for g in getters)
 
     # ------------------------------------------------------------------ NMT
@@ -286,10 +299,10 @@ class Cia402Drive(CanopenSlave):
     # ------------------------------------------------------------------ state machine
 
     def _statusword(self) -> int:
-        return cia402.statusword_of(self.state, warning=self.enable_refused,
-                                    internal_limit=abs(self.target)
-                                    > self.scaling.max_torque_permille,
-                                    follows_target=True)
+        """`cia402.statusword_of` the state; warning: an enable refused (0x6060 not CST);
+        internal limit: the target beyond 0x6072."""
+        return STATUSWORDS[(self.state, self.enable_refused,
+                            abs(self.target) > self.scaling.max_torque_permille)]
 
     def _mode_display(self) -> int:
         return int(self.objects.get(eds.MODES))
@@ -314,6 +327,8 @@ class Cia402Drive(CanopenSlave):
 
     def _apply_controlword(self, cw: int, why: str) -> None:
         prev, self.controlword = self.controlword, cw
+        if cw == prev and cw & 0x8F == 0x0F and self.state is State.OPERATION_ENABLED:
+            return  # enable operation, again: the cyclic path's case
         option = int(self.objects.get(eds.QUICK_STOP_OPTION))
         new = cia402.transition(self.state, cw, prev, option)
         if self.state is State.FAULT and new is State.SWITCH_ON_DISABLED:

@@ -22,10 +22,11 @@ from controller.bus.cia402 import State, state_of
 from controller.bus.cob import NmtCommand
 from controller.bus.frames import Mode
 from controller.bus.pdo import MappingEntry, PdoCodec
-from controller.runtime.records import read_json
-from plant_emulator.cia402_drive import RECORD_COLUMNS, Cia402Config
-from plant_emulator.cia402_node import Cia402Node
+from controller.runtime.records import from_jsonable, read_json
+from plant_emulator.cia402_drive import RECORD_COLUMNS, Cia402Config, StateEvent
+from plant_emulator.cia402_node import Cia402Node, Cia402Summary, SyncStats
 from plant_emulator.node import RECORD_COLUMNS as FRICTION_HIL_COLUMNS
+from plant_emulator.node import DriveSummary
 from plant_emulator.stepper import Plant, PlantState
 
 NID = 5
@@ -519,10 +520,13 @@ def test_rpdo_of_the_wrong_length(rig: Rig) -> None:
     rig.barrier()
     assert rig.node.rx.stats.rejected == {"PdoLength": 1}
     _fault_seen(rig, cia402.ERR_PDO_LENGTH)
-    _fault_reset(rig)
+    rig.node.drive.rearm_requested = True  # SIGUSR1: the drive's reset input
+    rig.wait_for(lambda: rig.state() is State.SWITCH_ON_DISABLED, "the reset input")
+    assert rig.emcy()[-1].code == 0x0000
 
 
-@pytest.mark.parametrize("rig", [{"mode": "realtime"}], indirect=True)
+@pytest.mark.parametrize("rig", [{"mode": "realtime"}, {"lockstep_timeout": 0.1}],
+                         indirect=True, ids=["realtime", "lockstep"])
 def test_sync_lost_stops_on_the_drives_own_timer(rig: Rig) -> None:
     rig.write(eds.CYCLE_PERIOD, 0, 10_000)  # window 10 x 10 ms
     rig.write(eds.INTERPOLATION_PERIOD, 1, 10)  # dt 10 ms
@@ -672,6 +676,24 @@ def test_the_summary_is_strict_json_and_the_record_streams(rig: Rig, tmp_path: P
     assert [e["state"] for e in s["states"]][-1] == "OPERATION ENABLED"
     header = (tmp_path / "drive.csv").read_text().splitlines()[0]
     assert header.split(",") == list(RECORD_COLUMNS)
+    back = from_jsonable(Cia402Summary, s)  # the harness reads it back typed
+    assert back.sync == SyncStats(8, 8, 0, 0) and back.emcy == []
+    assert isinstance(back.states[0], StateEvent) and back.rtt_us.n == 5
+    assert from_jsonable(DriveSummary, s).ticks == 6  # and as the friction-hil drive's
+
+
+@pytest.mark.parametrize("rig", [{"duration": 0.005}], indirect=True)
+def test_duration_caps_the_record_and_the_node_ends_a_second_after_the_last_sync(
+        rig: Rig) -> None:
+    rig.walk()
+    for _ in range(8):
+        rig.step(0x0F, 10)
+    assert len(rig.node.rows) == 5 and rig.node.drive.k == 8  # the plant goes on
+    assert rig.sdo(eds.CYCLE_DIAGNOSTICS, 1).raw == 9  # and the protocol
+    rig.thread.join(5.0)
+    assert not rig.thread.is_alive()
+    assert rig.node.end_reason == "record complete and no SYNC for 1 s"
+    assert rig.node.summary().ticks_planned == 5
 
 
 # ------------------------------------------------------------------ the command line
