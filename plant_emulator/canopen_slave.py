@@ -239,8 +239,9 @@ class CanopenSlave:
         self.network.notify(self.node.sdo.rx_cobid, bytearray(data), timestamp)
 
     def _on_sdo_read(self, index: int, subindex: int, od: Any) -> Any:
+        """Live values, else the decoded value (written by SDO or by an RPDO)."""
         f = self.live.get((index, subindex))
-        return f() if f is not None else None
+        return f() if f is not None else self.objects.values.get((index, subindex))
 
     def _on_sdo_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
         value = od.decode_raw(data)

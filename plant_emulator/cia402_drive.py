@@ -246,6 +246,7 @@ class Cia402Drive(CanopenSlave):
             self.reset_objects()
             self._set_state(State.NOT_READY_TO_SWITCH_ON, "reset node")
             self.force, self.torque, self.target, self.controlword = 0.0, 0, 0, 0
+            self.enable_refused = False
             self.nmt_to(cmd, cmd.name)
             self._set_state(State.SWITCH_ON_DISABLED, "reset node (automatic)")
             return

@@ -310,7 +310,7 @@ def test_remapped_pdos_follow_the_new_mapping(rig: Rig) -> None:
     assert all(len(f) == 1 for f in t1) and [len(f) for f in t2] == [0, 1, 0, 1, 0, 1]
     assert state_of(t1[2][0][0]) is State.OPERATION_ENABLED and t1[3][0][1] == 250
     assert all(len(f[0].data) == 4 for f in t2 if f)
-    assert rig.sdo(eds.MODES_DISPLAY).raw == cia402.MODE_CST
+    assert rig.sdo(eds.MODES_DISPLAY).raw == rig.sdo(eds.MODES).raw == cia402.MODE_CST
 
 
 @pytest.mark.parametrize(("kind", "raw", "code"), [
