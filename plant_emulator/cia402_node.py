@@ -63,8 +63,15 @@ class SyncStats:
 
 @dataclass(frozen=True)
 class Cia402Summary(DriveSummary):
-    """drive.json of the CiA 402 profile: `DriveSummary`'s fields (ticks, late ticks as
-    deadline misses, the first fault as `sto`, round trips), then the profile's own."""
+    """drive.json of the CiA 402 profile: `DriveSummary`'s fields, then the profile's own.
+
+    ticks: record rows; deadline_misses / late_ticks: ticks in OPERATION ENABLED without
+    a fresh RPDO; commands_in_time: ticks with one; sto: the first fault (tick, reason,
+    tick the last applied RPDO answered); rtt_us: RPDO arrival minus the send instant of
+    the TPDO it answered; wakeup_lateness_us: SYNC jitter (real time). Then: the EMCYs
+    sent (the fault codes and the resets), NMT and CiA 402 states entered with their
+    ticks, SYNC counts, frames ignored by reason, SDO requests and aborts, enables
+    refused for want of CST, ticks run on the own timer after a SYNC loss."""
 
     profile: str = "cia402"
     node_id: int = 0
