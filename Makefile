@@ -36,6 +36,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_step.py
 	$(PY) benchmarks/bench_codec.py
 	$(PY) benchmarks/bench_hil.py --duration 60 --rate 1000
+	$(PY) benchmarks/bench_canopen_pdo.py --seconds 20
 
 # ruff, then the import contracts of the layers (.importlinter) and the generated headers.
 lint: $(STAMP)

@@ -1,9 +1,12 @@
-"""HIL timing at the reference rate: drive emulator and controller as processes on a bus.
+"""HIL timing at the reference rate: drive emulator and controller as processes on a bus,
+this project's frames and CiA 402 cyclic synchronous torque in the same run.
 
     python benchmarks/bench_hil.py [--duration 60] [--rate 1000] [--transport auto]
-        [--rt-priority 10] [--task ramp] [--controller static] [--out out/bench_hil]
+        [--drive both|friction-hil|cia402] [--rt-priority 10] [--task ramp]
+        [--controller static] [--out out/bench_hil]
 
-Runs one real-time HIL scenario (`controller.bench.hil.run_hil`) on the best transport here
+Runs one real-time HIL scenario per drive profile (`controller.bench.hil.run_hil`), one
+after the other, on the best transport here
 (vcan0 if the kernel has SocketCAN, else udp_multicast on loopback in a private network
 namespace) and prints: deadline misses, turnaround (FEEDBACK received -> FORCE_CMD sent)
 p50 / p99 / p99.9 / max, compute time and wake-up lateness, the loop round trip seen by
@@ -45,14 +48,40 @@ def main(argv: list[str] | None = None) -> int:
                     help="controller stale latch (a host stall longer than this ends the run)")
     ap.add_argument("--sentinel", action="store_true",
                     help="stall sentinels attribute the misses (they perturb the loop)")
+    ap.add_argument("--drive", default="both", choices=("both", "friction-hil", "cia402"),
+                    help="the drive profile(s) to run (both: one after the other)")
     ap.add_argument("--out", default="out/bench_hil")
     args = ap.parse_args(argv)
     s = scenario_from_args(args)
-    cfg = HilConfig(s, "realtime", args.transport, stale_cycles=args.stale_cycles,
-                    cmd_timeout_cycles=args.stale_cycles, rt_priority=args.rt_priority,
-                    plot=False, sentinel=args.sentinel,
-                    timeout=3 * s.duration + 120)
-    res = run_hil(cfg, args.out, notice=lambda m: print(m, file=sys.stderr))
+    profiles = ("friction-hil", "cia402") if args.drive == "both" else (args.drive,)
+    rows = []
+    for profile in profiles:
+        cfg = HilConfig(s, "realtime", args.transport, stale_cycles=args.stale_cycles,
+                        cmd_timeout_cycles=args.stale_cycles, rt_priority=args.rt_priority,
+                        plot=False, sentinel=args.sentinel,
+                        timeout=3 * s.duration + 120, drive=profile)
+        res = run_hil(cfg, f"{args.out}/{profile}",
+                      notice=lambda m: print(m, file=sys.stderr))
+        print(f"=== drive profile {profile}")
+        report(res, s, args)
+        rows.append((profile, res.summary))
+    if len(rows) > 1:
+        print(f"\nside by side ({s.duration:g} s at {s.rate_hz:g} Hz each, same machine, "
+              "same run):")
+        print(f"  {'profile':<14}{'misses':>8}{'%':>8}{'p50':>7}{'p99':>7}{'p99.9':>7}"
+              f"{'max':>8}  CPU drive / controller   bus @1M")
+        for profile, m in rows:
+            t = m.turnaround_us
+            cpu = [(getattr(m.cpu, n).user_s + getattr(m.cpu, n).sys_s)
+                   / getattr(m.cpu, n).loop_s for n in ("drive", "controller")]
+            print(f"  {profile:<14}{m.deadline_misses:>8}"
+                  f"{100 * m.deadline_miss_fraction:>8.3f}{t.p50:>7.0f}{t.p99:>7.0f}"
+                  f"{t.p99_9:>7.0f}{t.max:>8.0f}  {100 * cpu[0]:5.1f} % / "
+                  f"{100 * cpu[1]:5.1f} %      {100 * m.bus_load.load_1M:5.1f} %")
+    return 0
+
+
+def report(res, s, args) -> None:  # type: ignore[no-untyped-def]
     m = res.summary
     print(f"HIL {m.hil.mode} on {m.hil.bus} ({m.hil.transport}), "
           f"{s.task}/{s.controller}, {m.n_steps} cycles at {s.rate_hz:g} Hz "
@@ -94,7 +123,6 @@ def main(argv: list[str] | None = None) -> int:
           f", drive {m.faults.drive}")
     print(f"tracking (second half): max |e| {100 * m.metrics.max_abs_error_m:.4f} cm, "
           f"rms {100 * m.metrics.rms_error_m:.4f} cm; outputs in {res.out}/")
-    return 0
 
 
 if __name__ == "__main__":

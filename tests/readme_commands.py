@@ -17,7 +17,8 @@ from pathlib import Path
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 #: Names of the entry points as prose mentions them (not command lines of their own).
-ENTRY_POINTS = ("python -m controller", "python -m controller run", "python -m plant_emulator")
+ENTRY_POINTS = ("python -m controller", "python -m controller run", "python -m plant_emulator",
+                "python -m controller probe")
 
 
 def _sh_lines(block: str) -> list[str]:
@@ -89,7 +90,9 @@ def argv(cmd: str) -> list[str]:
 BENCH_SHORT = {"bench_plant.py": ["--duration", "2"], "bench_sweep.py": ["--duration", "1"],
                "bench_step.py": ["--steps", "300", "--c-steps", "30000"],
                "bench_codec.py": ["--frames", "200"],
-               "bench_hil.py": ["--duration", "1"]}
+               "bench_hil.py": ["--duration", "1"], "bench_canopen_pdo.py": ["--seconds", "1"]}
+#: `make bench`'s scripts that need a CAN bus (tests/hil/test_readme_hil.py runs them).
+BENCH_ON_A_BUS = ("bench_hil.py", "bench_canopen_pdo.py")
 
 
 def make_lines(repo: Path, target: str) -> list[str]:

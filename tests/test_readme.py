@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from tests.readme_commands import (
+    BENCH_ON_A_BUS,
     argv,
     bench_argv,
     expand_optional,
@@ -22,7 +23,7 @@ from tests.readme_commands import (
 REPO = Path(__file__).resolve().parents[1]
 #: Commands run on a bus (tests/hil/test_readme_hil.py) and the one that is the suite.
 ON_A_BUS = ("make demo", "friction-hil hil", "python -m plant_emulator",
-            "python -m controller run")
+            "python -m controller run", "python -m controller probe")
 THE_SUITE = "make test"  # runs this very test: not run again from inside it
 OFFLINE = ("friction-hil ", "python -m controller.bus.busload", "make lint", "make baselines",
            "make bench")  # make bench: bench_hil.py runs on the bus, the others here
@@ -57,7 +58,7 @@ def test_the_offline_readme_commands_run_as_shown(tmp_path: Path) -> None:
                     res = _run(["make", "-C", str(REPO), "lint"], REPO)
                 elif target == "bench":
                     for line in make_lines(REPO, "bench"):
-                        if "bench_hil.py" in line:
+                        if any(script in line for script in BENCH_ON_A_BUS):
                             continue  # needs a bus: tests/hil/test_readme_hil.py
                         res = _run(bench_argv(line), REPO)
                         assert res.returncode == 0, f"{line}:\n{res.stdout}\n{res.stderr}"

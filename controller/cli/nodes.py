@@ -1,4 +1,5 @@
-"""``python -m controller run|log|hil|inject|sentinel``: the processes of a HIL run.
+"""``python -m controller run|log|hil|inject|sentinel|probe``: the processes of a HIL run,
+and a look at a CiA 402 drive.
 
     python -m controller run --interface socketcan --channel can0 --task step \\
         --controller static --duration 60 [--bus-config can.ini] [--set controller.NAME=VALUE] \\
@@ -10,7 +11,8 @@ of --duration (or on SIGTERM / SIGINT, or after --idle-exit seconds without a fr
 SIGUSR1 re-arms a latched fault. ``log --out frames.blf`` logs every frame on the bus until
 SIGTERM, then until the bus has been quiet for --drain seconds. ``hil`` is
 ``friction-hil hil``; ``inject`` and ``sentinel`` are the harness' fault injector and stall
-sentinel. Each subcommand imports only what it needs: ``run`` loads neither the plant
+sentinel; ``probe`` reads a CiA 402 drive's position by SDO without moving it. Each
+subcommand imports only what it needs: ``run`` loads neither the plant
 emulator nor scipy nor matplotlib.
 """
 
@@ -26,7 +28,7 @@ PROG = "python -m controller"
 
 #: Subcommand -> module of this package with add_subparser(sub); imported on use only.
 SUBCOMMANDS = {"run": "run", "log": "log", "hil": "hil", "inject": "inject",
-               "sentinel": "sentinel"}
+               "sentinel": "sentinel", "probe": "probe"}
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:

@@ -110,8 +110,11 @@ def add_run_arguments(run: argparse.ArgumentParser) -> None:
 
 
 def merged(args: argparse.Namespace) -> argparse.Namespace:
-    """The command line over the axis configuration file over the defaults."""
+    """The command line over the axis configuration file over the defaults (a
+    --bus-config file replaces the axis file's [bus] section)."""
     file = load_axis_config(args.config) if args.config else {}
+    if args.bus_config:  # a python-can config file describes the whole bus: not [bus]
+        file = {k: v for k, v in file.items() if k not in ("interface", "channel", "bitrate")}
     out = argparse.Namespace(**vars(args))
     for dest, default in FILE_DEFAULTS.items():
         given = getattr(args, dest, None)

@@ -20,6 +20,8 @@ from controller.bus.pdo import PdoCodec
 from controller.drives.base import DriveError
 
 log = logging.getLogger("controller")
+#: CiA 402 0x6007 abort connection option code: 1 = fault signal (the fault reaction).
+ABORT_CONNECTION, ABORT_FAULT = 0x6007, 1
 
 
 @dataclass(frozen=True)
@@ -214,6 +216,8 @@ def configure(network: Any, node: Any, s: Cia402Settings, dt: float,
     _write(node, eds.HEARTBEAT_PRODUCER, s.drive_heartbeat_ms, what="producer heartbeat [ms]")
     _write(node, eds.HEARTBEAT_CONSUMER, s.master_id << 16 | s.master_heartbeat_timeout_ms, 1,
            "consumer heartbeat time (master id << 16 | ms)")
+    if _has(od, ABORT_CONNECTION):  # what the drive does when the master's heartbeat stops
+        _write(node, ABORT_CONNECTION, ABORT_FAULT, what="abort connection option (fault)")
     if _has(od, eds.RPDO_TIMEOUT_PERIODS):
         _write(node, eds.RPDO_TIMEOUT_PERIODS, s.rpdo_timeout_periods,
                what="RPDO timeout [SYNC periods]")

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import canopen
+import pytest
 from hil_helpers import REPORT, read_log
 
 from controller.bench.hil import Session, read_record
@@ -21,6 +22,8 @@ from controller.bus import cia402, cob, eds
 from controller.bus.cia402 import State, state_of
 from plant_emulator.cia402_drive import RECORD_COLUMNS
 from tests.readme_commands import argv, readme_commands
+
+pytestmark = pytest.mark.vcan  # CI also runs these in the vcan0 guest
 
 NID, MASTER = 5, 0x7F
 CST = "CYCLIC SYNCHRONOUS TORQUE"

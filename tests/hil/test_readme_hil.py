@@ -83,4 +83,36 @@ def test_make_bench_hil_runs(hil_env, tmp_path) -> None:  # type: ignore[no-unty
         args[i + 1] = repr(hil_env.rate_hz)
     res = _run([*args, "--transport", hil_env.transport, "--out", str(tmp_path / "b")], REPO)
     assert res.returncode == 0, f"{shlex.join(args)}\n{res.stdout}\n{res.stderr}"
-    assert "deadline misses:" in res.stdout and sys.executable
+    assert "deadline misses:" in res.stdout and "side by side" in res.stdout
+    assert "cia402" in res.stdout and sys.executable
+
+
+def test_make_bench_canopen_pdo_runs(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    line = next(c for c in make_lines(REPO, "bench") if "bench_canopen_pdo.py" in c)
+    args = [*bench_argv(line), "--transport", hil_env.transport]
+    if hil_env.where == "guest":
+        args += ["--rate", repr(hil_env.rate_hz)]
+    res = _run(args, REPO)
+    assert res.returncode == 0, f"{shlex.join(args)}\n{res.stdout}\n{res.stderr}"
+    assert "canopen" in res.stdout and "direct / canopen" in res.stdout
+
+
+def test_the_real_drive_commands_run_against_the_emulated_drive(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """'On a real drive': probe, then run with the axis file, against the emulated CiA 402
+    drive on the test bus (--bus-config replaces the file's [bus]; the rate is the
+    suite's in the guest). probe moves nothing: the drive stays in SWITCH ON DISABLED."""
+    cmds = [c for c in readme_commands() if "--config docs/axis.toml" in c]
+    assert [c.split()[3] for c in cmds] == ["probe", "run"]
+    with Session(tmp_path, hil_env.transport) as sess:
+        sess.spawn("drive", ["-m", "plant_emulator", "--drive", "cia402", "--node-id", "5",
+                             "--summary", str(tmp_path / "drive.json")])
+        bus = ["--bus-config", str(sess.config)]
+        probe = cmds[0].replace("--seconds 30", "--seconds 0.5").replace("docs/", f"{REPO}/docs/")
+        res = _run([*argv(probe), *bus], tmp_path, timeout=120)
+        assert res.returncode == 0, res.stderr
+        assert "SWITCH ON DISABLED" in res.stdout and "0x6064" in res.stdout, res.stdout
+        run = _rate(shortened(cmds[1], 1.0), hil_env).replace("docs/", f"{REPO}/docs/")
+        res = _run([*argv(run), *bus, *hil_env.rt_args()], tmp_path, timeout=600)
+        assert res.returncode == 0, res.stderr
+        assert "tick 0" in res.stderr and "LATCHED FAULT" not in res.stderr, res.stderr
+        assert "disable operation, NMT pre-operational" in res.stderr

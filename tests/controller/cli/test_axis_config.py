@@ -87,3 +87,9 @@ def test_the_eds_path_is_relative_to_the_file(tmp_path: Path) -> None:
     path = tmp_path / "axis.toml"
     path.write_text("[drive]\neds = \"drive.eds\"\n")
     assert load_axis_config(path)["eds"] == str(tmp_path / "drive.eds")
+
+
+def test_a_python_can_config_file_replaces_the_bus_section() -> None:
+    a = _parse(["--config", str(EXAMPLE), "--bus-config", "bus.conf"])
+    assert (a.interface, a.channel, a.bitrate) == (None, None, None)
+    assert a.node_id == 5  # the rest of the file still holds
