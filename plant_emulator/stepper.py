@@ -3,7 +3,8 @@
 The stiff dynamics (bristle rate sigma0 |v| / g(v) up to 1e5 1/s; a ~50 Hz presliding
 oscillator at rest) are integrated inside each period by ROS3P, an L-stable order-3
 Rosenbrock method with the exact Jacobian and embedded error control, compiled
-(`_lugre.c`). Accuracy against scipy Radau at rtol 1e-9 is measured in
+(`_lugre.c`; the method is `ros3p.h`, which `batch_stepper` shares for N plants at once).
+Accuracy against scipy Radau at rtol 1e-9 is measured in
 tests/plant_emulator/test_stepper_accuracy.py; speed in benchmarks/bench_plant.py.
 """
 
@@ -42,19 +43,25 @@ class StepperTolerances:
     atol_ua: float = 1e-8  # N
 
 
+def packed_params(p: PlantParams, tolerances: StepperTolerances | None = None
+                  ) -> tuple[float | int, ...]:
+    """The stepper's parameter tuple (the field order of params_t in ros3p.h)."""
+    tol = tolerances or StepperTolerances()
+    return (
+        p.m, p.alpha0, p.alpha1, p.v0, p.b, p.sigma0, p.sigma1, p.vc,
+        int(p.h_kind == "lugre"), int(p.stribeck == "lorentz"),
+        p.alpha1_amp, p.alpha1_rad_s, 2.0 * math.pi * p.actuator_hz,
+        tol.rtol, tol.atol_x, tol.atol_v, tol.atol_z, tol.atol_ua,
+    )
+
+
 class Plant:
     """Unit mass with the thesis' dynamic friction, advanced in fixed ZOH steps."""
 
     def __init__(self, params: PlantParams | None = None,
                  tolerances: StepperTolerances | None = None) -> None:
-        self.params = p = params or PlantParams()
-        tol = tolerances or StepperTolerances()
-        self._packed = (
-            p.m, p.alpha0, p.alpha1, p.v0, p.b, p.sigma0, p.sigma1, p.vc,
-            int(p.h_kind == "lugre"), int(p.stribeck == "lorentz"),
-            p.alpha1_amp, p.alpha1_rad_s, 2.0 * math.pi * p.actuator_hz,
-            tol.rtol, tol.atol_x, tol.atol_v, tol.atol_z, tol.atol_ua,
-        )
+        self.params = params or PlantParams()
+        self._packed = packed_params(self.params, tolerances)
         self.steps = 0  # accepted internal steps, for benchmarks and diagnostics
         self.rejected = 0
 
