@@ -18,19 +18,27 @@ def second_half(trace: Trace) -> slice:
     return slice(n // 2, n)
 
 
+def mean_in_time_order(values: np.ndarray) -> float:
+    """Mean with the sum taken sample after sample, ((q0 + q1) + q2) + ..., the order in
+    which a streamed run (`controller.bench.batched`) accumulates it, so both give the
+    same bits (numpy's own mean sums pairwise)."""
+    return float(np.add.accumulate(values)[-1] / len(values))
+
+
 def summarize(trace: Trace, vc: float = 1e-4) -> Metrics:
     """Tracking error to the nominal trajectory (no p.e.), sticking share and force level."""
     h = second_half(trace)
     e = trace["xd_nom"][h] - trace["x"][h]
+    e_cmd = trace["xd"][h] - trace["x"][h]
     u = trace["u"]
     return Metrics(
         duration_s=float(trace["t"][-1] + trace.dt),
         max_abs_error_m=float(np.max(np.abs(e))),
-        rms_error_m=float(np.sqrt(np.mean(e * e))),
-        stick_fraction=float(np.mean(np.abs(trace["v"][h]) < vc)),
+        rms_error_m=math.sqrt(mean_in_time_order(e * e)),
+        stick_fraction=float(np.count_nonzero(np.abs(trace["v"][h]) < vc)) / len(e),
         max_abs_force_n=float(np.max(np.abs(u[h]))),
         peak_force_n=float(np.max(np.abs(u))),
-        rms_error_cmd_m=float(np.sqrt(np.mean((trace["xd"][h] - trace["x"][h]) ** 2))),
+        rms_error_cmd_m=math.sqrt(mean_in_time_order(e_cmd * e_cmd)),
     )
 
 
@@ -59,7 +67,11 @@ def estimate_drift(trace: Trace) -> float:
     if not all(name in trace.columns for name in ESTIMATES):
         return 0.0
     mid = len(trace["t"]) // 2
-    start = [float(trace[n][mid]) for n in ESTIMATES]
-    end = [float(trace[n][-1]) for n in ESTIMATES]
+    return drift_between([float(trace[n][mid]) for n in ESTIMATES],
+                         [float(trace[n][-1]) for n in ESTIMATES])
+
+
+def drift_between(start: list[float], end: list[float]) -> float:
+    """|end - start| / |start| (|start| = 0 counts as 1): `estimate_drift` of two estimates."""
     norm = math.sqrt(sum(a * a for a in start)) or 1.0
     return math.sqrt(sum((b - a) ** 2 for a, b in zip(start, end, strict=True))) / norm
