@@ -9,6 +9,7 @@ its estimate against velocity (fig. 5-5).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -126,7 +127,12 @@ def save_figure(fig: Figure, path: str | Path, title: str = "") -> Path:
         fig.suptitle(title)
     fig.tight_layout()
     out = Path(path)
-    fig.savefig(out, format="png")
+    tmp = out.with_name(f".{out.name}.tmp")
+    try:  # written beside and renamed over: a reader never sees half a PNG
+        fig.savefig(tmp, format="png")
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
     return out
 
 

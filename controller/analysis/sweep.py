@@ -5,15 +5,19 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
 
 from controller.analysis.plots import new_figure, save_figure
-from controller.bench.batch import run_batch
+from controller.bench.batch import DEFAULT_CHUNK, run_batch
 from controller.bench.scenario import Scenario
 from controller.law.reference import Tone
 from controller.runtime.records import write_csv
+
+if TYPE_CHECKING:
+    from controller.bench.cluster import Cluster
 
 SWEEP_COLUMNS = ("gamma", "pe_amplitude_m", "pe_hz", "max_abs_error_m", "rms_error_m",
                  "stick_fraction", "max_abs_force_n", "estimate_drift", "rms_error_cmd_m")
@@ -34,11 +38,13 @@ def sweep_grid(base: Scenario, gammas: list[float], amplitudes: list[float], pe_
 
 
 def run_sweep(base: Scenario, gammas: list[float], amplitudes: list[float], pe_hz: float,
-              workers: int | None = None, progress: Callable[[float], None] | None = None
+              workers: int | None = None, progress: Callable[[float], None] | None = None,
+              cluster: Cluster | None = None, chunk_size: int | None = None
               ) -> list[dict[str, float]]:
-    """Rows of SWEEP_COLUMNS, gamma-major."""
+    """Rows of SWEEP_COLUMNS, gamma-major (batched: `controller.bench.batch.run_batch`)."""
     scenarios = sweep_grid(base, gammas, amplitudes, pe_hz)
-    results = run_batch(scenarios, workers, progress)
+    results = run_batch(scenarios, workers, progress, chunk_size=chunk_size or DEFAULT_CHUNK,
+                        cluster=cluster)
     rows = []
     for s, r in zip(scenarios, results, strict=True):
         m = r.summary.metrics

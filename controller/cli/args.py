@@ -21,14 +21,16 @@ from controller.law.registry import CONTROLLERS
 from controller.runtime.overrides import OverrideError, apply_overrides, assigned_values
 
 
-def add_control_arguments(p: argparse.ArgumentParser, set_scopes: str = "controller"
-                          ) -> None:
-    """Options that define a control law (`ControlSpec`) and its duration."""
+def add_control_arguments(p: argparse.ArgumentParser, set_scopes: str = "controller",
+                          duration: float | None = None) -> None:
+    """Options that define a control law (`ControlSpec`) and its duration (required,
+    unless a default `duration` is given)."""
     p.add_argument("--task", required=True, choices=list(TASKS), help="baseline task")
     p.add_argument("--controller", default="pid", choices=list(CONTROLLERS),
                    help="compensator (default: pid)")
-    p.add_argument("--duration", type=float, required=True, metavar="SECONDS",
-                   help="simulated time [s]")
+    p.add_argument("--duration", type=float, required=duration is None, default=duration,
+                   metavar="SECONDS", help="simulated time [s]" + (
+                       f" (default {duration:g})" if duration is not None else ""))
     p.add_argument("--rate", type=float, default=1000.0, metavar="HZ",
                    help="control rate [Hz] (default: 1000)")
     p.add_argument("--pe", action="append", default=[], metavar="AMP@HZ[@PHASE]",

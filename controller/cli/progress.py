@@ -18,8 +18,10 @@ class ProgressBar:
     """
 
     def __init__(self, stream: TextIO, label: str = "", delay: float = 0.5,
-                 min_total: float = 2.0, width: int = 30, interval: float = 0.1) -> None:
+                 min_total: float = 2.0, width: int = 30, interval: float = 0.1,
+                 total: int | None = None, unit: str = "") -> None:
         self.stream, self.label, self.width = stream, label, width
+        self.total, self.unit = total, unit  # counts: "312/1000 samples  41.2/s"
         self.delay, self.min_total, self.interval = delay, min_total, interval
         self.start = time.monotonic()
         self.last = -math.inf
@@ -47,20 +49,28 @@ class ProgressBar:
         eta = f"ETA {elapsed * (1 - frac) / frac:5.1f} s" if frac > 0 else "ETA   ?"
         if frac >= 1.0:
             eta = f"done in {elapsed:.1f} s"
-        self.stream.write(f"\r{self.label}[{bar}] {100 * frac:3.0f}%  {eta}  ")
+        count = ""
+        if self.total is not None:
+            done = frac * self.total
+            rate = done / elapsed if elapsed > 0 else 0.0
+            count = f" {done:.0f}/{self.total} {self.unit} {rate:.3g}/s "
+        self.stream.write(f"\r{self.label}[{bar}] {100 * frac:3.0f}%{count} {eta}  ")
         self.drawn = True
         if frac >= 1.0:
             self.stream.write("\n")
         self.stream.flush()
 
 
-def progress_for(args: argparse.Namespace, label: str) -> ProgressBar | None:
-    """Bar per ``--progress`` / ``--no-progress``; by default on a TTY, for runs > ~2 s."""
+def progress_for(args: argparse.Namespace, label: str, total: int | None = None,
+                 unit: str = "") -> ProgressBar | None:
+    """Bar per ``--progress`` / ``--no-progress``; by default on a TTY, for runs > ~2 s.
+    With `total`, it also counts (`unit` done of `total`, rate per second)."""
     if args.progress is False or (args.progress is None and not sys.stderr.isatty()):
         return None
     if args.progress:
-        return ProgressBar(sys.stderr, label, delay=0.0, min_total=0.0)
-    return ProgressBar(sys.stderr, label)
+        return ProgressBar(sys.stderr, label, delay=0.0, min_total=0.0, total=total,
+                           unit=unit)
+    return ProgressBar(sys.stderr, label, total=total, unit=unit)
 
 
 def add_progress_argument(p: argparse.ArgumentParser) -> None:

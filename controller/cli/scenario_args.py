@@ -12,9 +12,11 @@ from controller.law.params import ControllerParams
 from plant_emulator.params import VARIANTS, variant
 
 
-def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
-    """Options that define a `Scenario` (shared by run-type subcommands)."""
-    add_control_arguments(p, set_scopes="plant|controller")
+def add_scenario_arguments(p: argparse.ArgumentParser, duration: float | None = None
+                           ) -> None:
+    """Options that define a `Scenario` (shared by run-type subcommands); `duration`: a
+    default for --duration (else it is required)."""
+    add_control_arguments(p, set_scopes="plant|controller", duration=duration)
     p.add_argument("--variant", default="nominal", choices=list(VARIANTS),
                    help="plant robustness variant (chapter 5.3), applied before --set")
 

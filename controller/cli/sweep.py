@@ -7,6 +7,11 @@ import time
 from pathlib import Path
 
 from controller.cli.args import check_out_dir, float_list
+from controller.cli.cluster_args import (
+    add_cluster_arguments,
+    check_cluster_arguments,
+    cluster_from_args,
+)
 from controller.cli.progress import add_progress_argument, progress_for
 from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
 
@@ -16,10 +21,18 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     args.controller = "adaptive"
     scenario = scenario_from_args(args)
+    check_cluster_arguments(args)
     check_out_dir(args.out, ("sweep.csv", "sweep.png"))
+    n = len(args.gamma) * len(args.pe_amplitude)
+    cluster = cluster_from_args(args)
     start = time.perf_counter()
-    rows = run_sweep(scenario, args.gamma, args.pe_amplitude, args.pe_hz, args.workers,
-                     progress_for(args, "sweep "))
+    try:
+        rows = run_sweep(scenario, args.gamma, args.pe_amplitude, args.pe_hz, args.workers,
+                         progress_for(args, "sweep ", n, "scenarios"), cluster=cluster,
+                         chunk_size=args.chunk)
+    finally:
+        if cluster is not None:
+            cluster.close()
     wall = time.perf_counter() - start
     table, image = write_sweep(rows, args.gamma, args.pe_amplitude, Path(args.out),
                                f"adaptive, task {scenario.task}, p.e. at {args.pe_hz:g} Hz, "
@@ -37,7 +50,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def add_subparser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sweep", help="adaptive compensator over gamma x p.e. amplitude",
                        description="Grid of the adaptive compensator over adaptation gain "
-                                   "and p.e. amplitude, in parallel; writes sweep.csv and a "
+                                   "and p.e. amplitude, batched (here or on a Dask "
+                                   "cluster); writes sweep.csv and a "
                                    "heat map sweep.png of tracking error and estimate drift.")
     add_scenario_arguments(p)
     p.add_argument("--gamma", type=float_list, default=[1.0, 10.0, 100.0],
@@ -45,7 +59,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pe-amplitude", type=float_list, default=[0.0, 0.005, 0.01, 0.02],
                    help="comma-separated p.e. amplitudes [m], 0 = none")
     p.add_argument("--pe-hz", type=float, default=2.0, help="p.e. frequency [Hz]")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
     p.add_argument("--out", default="out/sweep", metavar="DIR")
+    add_cluster_arguments(p)
     add_progress_argument(p)
     p.set_defaults(func=cmd_sweep)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -57,3 +58,17 @@ def test_an_unreachable_scheduler_is_one_clear_error() -> None:
     assert time.monotonic() - start < 15.0
     with pytest.raises(ClusterError, match="is not tcp://HOST:PORT"):
         Cluster.connect("127.0.0.1:8786")
+
+
+def test_a_study_on_the_cluster_is_the_local_study(scheduler: str, tmp_path: Path) -> None:
+    """friction-hil montecarlo --scheduler: samples.csv identical to the local run's."""
+    from controller.cli.main import main
+
+    study = ["montecarlo", "--task", "step", "--controller", "adaptive", "--pe", "0.02@5",
+             "--duration", "1", "--samples", "7", "--seed", "5", "--vary",
+             "plant.v0=normal:1e-3:1e-4", "--vary", "controller.kp=uniform:2:4"]
+    assert main([*study, "--workers", "1", "--out", str(tmp_path / "local")]) == 0
+    assert main([*study, "--scheduler", scheduler, "--chunk", "2",
+                 "--out", str(tmp_path / "dask")]) == 0
+    local = (tmp_path / "local" / "samples.csv").read_text()
+    assert (tmp_path / "dask" / "samples.csv").read_text() == local
