@@ -5,8 +5,9 @@ the float laws over N scenarios (controller/law/_batched.c)."""
 from setuptools import Extension, setup
 
 FLAGS = ["-O2", "-std=c99", "-Wall", "-Wextra"]
-# the batched kernels: -O3 lets the compiler overlap and vectorise the lanes; contraction
-# stays off (no FMA), so every operation rounds as the scalar code's does
+# the batched kernels: -O3 lets the compiler overlap the lanes; contraction stays off (no
+# FMA) and no value-changing option is set, so every operation rounds as the scalar
+# code's does
 BATCH_FLAGS = ["-O3", "-std=c99", "-ffp-contract=off", "-Wall", "-Wextra"]
 
 setup(

@@ -40,6 +40,7 @@ class BatchResult:
     final_estimates: dict[str, float] = field(default_factory=dict)
     error: str = ""
     internal_steps: int = 0  # accepted ROS3P steps of its plant over the run
+    rejected_steps: int = 0  # and the rejected ones (the batched loop counts both)
 
 
 def unbatched(s: Scenario) -> str | None:
@@ -159,7 +160,8 @@ def run_batched_loop(scenarios: Sequence[Scenario], keep_traces: bool = False,
             results.append(BatchResult(None, float("nan"),
                                        error=f"plant integration diverged at "
                                              f"t={diverged_at[j]:g}",
-                                       internal_steps=int(plant.steps[j])))
+                                       internal_steps=int(plant.steps[j]),
+                                       rejected_steps=int(plant.rejected[j])))
             continue
         summary = RunSummary(task=s.task, controller=s.controller, variant=s.variant,
                              arith=s.arith, rate_hz=s.rate_hz, pe=s.pe,
@@ -175,7 +177,8 @@ def run_batched_loop(scenarios: Sequence[Scenario], keep_traces: bool = False,
         else:
             drift, finals = 0.0, {}
         results.append(BatchResult(summary, drift, finals,
-                                   internal_steps=int(plant.steps[j])))
+                                   internal_steps=int(plant.steps[j]),
+                                   rejected_steps=int(plant.rejected[j])))
     return results, traces.traces(dt) if traces is not None else None
 
 

@@ -70,7 +70,19 @@ static double py_min(double a, double b) { return b < a ? b : a; }
 
 typedef struct { double xd, vd, ad; } ref_t;
 
-static ref_t task_sample(const double *q, double t)
+/* sin and cos of one argument, remembered: the scenarios of a batch mostly share their
+   task and p.e., so the next scenario asks for the same argument (same bits out). */
+typedef struct { double arg, s, c; int valid; } sincos_memo_t;
+
+static void sin_cos(sincos_memo_t *m, double arg, double *s, double *c)
+{
+    if (!m->valid || m->arg != arg || arg == 0.0) {  /* 0.0: keep -0.0 and +0.0 apart */
+        m->arg = arg; m->s = sin(arg); m->c = cos(arg); m->valid = 1;
+    }
+    *s = m->s; *c = m->c;
+}
+
+static ref_t task_sample(const double *q, double t, sincos_memo_t *memo)
 {
     ref_t r;
     int task = (int)q[P_TASK];
@@ -78,7 +90,8 @@ static ref_t task_sample(const double *q, double t)
         r.xd = q[P_RAMP_RATE] * t; r.vd = q[P_RAMP_RATE]; r.ad = 0.0;
     } else if (task == TASK_SINE) {
         double a = q[P_SINE_AMP], w = q[P_SINE_OMEGA];
-        double s = sin(w * t), c = cos(w * t);
+        double s, c;
+        sin_cos(memo, w * t, &s, &c);
         r.xd = a * s; r.vd = a * w * c; r.ad = -a * w * w * s;
     } else {
         r.xd = t >= 0.0 ? q[P_STEP_HEIGHT] : 0.0; r.vd = 0.0; r.ad = 0.0;
@@ -86,9 +99,10 @@ static ref_t task_sample(const double *q, double t)
     return r;
 }
 
-static ref_t reference_sample(const double *q, double t, double *xd_nom)
+static ref_t reference_sample(const double *q, double t, double *xd_nom,
+                              sincos_memo_t *memo)
 {
-    ref_t base = task_sample(q, t);
+    ref_t base = task_sample(q, t, memo);
     *xd_nom = base.xd;
     int nt = (int)q[P_NTONES];
     if (nt == 0) return base;
@@ -97,7 +111,8 @@ static ref_t reference_sample(const double *q, double t, double *xd_nom)
         const double *tone = q + P_TONES + 3 * i;
         double amp = tone[0], w = tone[1];
         double arg = w * t + tone[2];
-        double s = sin(arg), c = cos(arg);
+        double s, c;
+        sin_cos(memo + 1 + i, arg, &s, &c);
         x += amp * s;
         v += amp * w * c;
         a -= amp * w * w * s;
@@ -195,11 +210,12 @@ static PyObject *py_tick(PyObject *self, PyObject *args)
         const double *q = bp.buf, *X = bx.buf, *V = bv.buf;
         const int8_t *status = bst.buf;
         double *st = bs.buf, *out = bo.buf;
+        sincos_memo_t memo[1 + MAX_TONES] = {{0}};  /* the task's, then tone i's */
         Py_BEGIN_ALLOW_THREADS
         for (Py_ssize_t j = 0; j < n; j++) {
             const double *qj = q + j * NPARAMS;
             double xd_nom;
-            ref_t r = reference_sample(qj, t, &xd_nom);
+            ref_t r = reference_sample(qj, t, &xd_nom, memo);
             out[O_XD * n + j] = r.xd;
             out[O_VD * n + j] = r.vd;
             out[O_XD_NOM * n + j] = xd_nom;

@@ -10,6 +10,7 @@ The adaptive law uses the row b_e^T P, i.e. the last row of P.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -124,7 +125,9 @@ def design(kp: float, kd: float, ki: float,
     return LyapunovDesign(a, q, lyapunov_p(a, q))
 
 
+@functools.lru_cache(maxsize=4096)
 def pb_row(kp: float, kd: float, ki: float,
            q_diag: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> tuple[float, float, float]:
-    """b_e^T P for the adaptive law (eq. 3.10)."""
+    """b_e^T P for the adaptive law (eq. 3.10); cached (the exact solve takes ~1 ms, and
+    a study builds thousands of compensators with the same gains)."""
     return design(kp, kd, ki, q_diag).pb_row
