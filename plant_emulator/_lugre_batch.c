@@ -36,6 +36,19 @@ static int check_len(const Py_buffer *b, Py_ssize_t n, const char *name)
  */
 #define NL 8
 
+/* fmax and fmin as C99 defines them (a NaN argument loses), inline: the library calls
+   are not inlined without -ffinite-math-only. The arguments here are never zeros of
+   opposite signs, where C leaves the choice open. */
+static inline double max_(double a, double b)
+{
+    return isnan(a) ? b : (isnan(b) ? a : (a > b ? a : b));
+}
+
+static inline double min_(double a, double b)
+{
+    return isnan(a) ? b : (isnan(b) ? a : (a < b ? a : b));
+}
+
 typedef struct {
     double m[NL], alpha0[NL], alpha1[NL], v0[NL], b[NL], sigma0[NL], sigma1[NL], vc[NL];
     int lugre[NL], lorentz[NL];
@@ -144,7 +157,7 @@ static void lane_step(const lane_params_t *P, double y[4][NL], const double *u,
         for (int l = 0; l < NL; l++) {
             y1[i][l] = y[i][l] + M1 * k1[i][l] + M2 * k2[i][l] + M3 * k3[i][l];
             double e = (M1 - ME1) * k1[i][l] + (M2 - ME2) * k2[i][l] + (M3 - ME3) * k3[i][l];
-            double sc = P->atol[i][l] + P->rtol[l] * fmax(fabs(y[i][l]), fabs(y1[i][l]));
+            double sc = P->atol[i][l] + P->rtol[l] * max_(fabs(y[i][l]), fabs(y1[i][l]));
             double q = fabs(e) / sc;
             if (q > err[l]) err[l] = q;
         }
@@ -223,19 +236,19 @@ static void run_lanes(batch_t *B)
         for (int l = 0; l < NL; l++) {
             if (B->j[l] < 0) continue;
             double fac = (err[l] > 0.0) ? 0.9 * pow(err[l], -1.0 / 3.0) : 5.0;
-            fac = fmin(5.0, fmax(0.2, fac));
+            fac = min_(5.0, max_(0.2, fac));
             int done = 0;
             if (err[l] <= 1.0 || hs[l] <= B->P.hmin[l]) {
                 for (int i = 0; i < 4; i++) B->y[i][l] = y1[i][l];
                 B->t[l] = last[l] ? tend : B->t[l] + hs[l];
                 B->ns[l]++;
-                B->hprop[l] = last[l] ? fmax(B->hprop[l], hs[l] * fac) : hs[l] * fac;
+                B->hprop[l] = last[l] ? max_(B->hprop[l], hs[l] * fac) : hs[l] * fac;
                 done = last[l];
             } else {
                 B->nr[l]++;
                 B->hprop[l] = hs[l] * fac;
             }
-            B->hprop[l] = fmin(B->hprop[l], dt);
+            B->hprop[l] = min_(B->hprop[l], dt);
             int bad = !isfinite(B->y[1][l]) || !isfinite(B->y[2][l]);
             if (bad || done) {
                 lane_store(B, l, bad);
