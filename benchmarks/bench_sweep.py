@@ -171,18 +171,18 @@ def main() -> None:
     t_all = time.perf_counter() - t0
     rate_all = n_all * n_steps / t_all
 
-    print(f"{'':24} {'scen-steps/s':>13} {'vs 1 by 1':>10} {'per core':>9} "
+    print(f"{'':30} {'scen-steps/s':>13} {'vs 1 by 1':>10} {'per core':>9} "
           f"{'ns/scen-step':>13} {'ROS3P steps/period':>19}")
-    print(f"{'one by one (1 core)':24} {rate_one:13.4g} {1.0:9.1f}x {1.0:8.1f}x "
+    print(f"{'one by one (1 core)':30} {rate_one:13.4g} {1.0:9.1f}x {1.0:8.1f}x "
           f"{1e9 / rate_one:13.0f}")
     for n, rate, acc, rej in rows:
-        print(f"{'batched N=' + str(n) + ' (1 core)':24} {rate:13.4g} {rate / rate_one:9.1f}x "
+        print(f"{'batched N=' + str(n) + ' (1 core)':30} {rate:13.4g} {rate / rate_one:9.1f}x "
               f"{rate / rate_one:8.1f}x {1e9 / rate:13.0f} {acc:11.2f} +{rej:.2f} rej")
     label = f"batched {args.workers} x N=1024"
-    print(f"{label + ' (' + str(args.workers) + ' cores)':24} {rate_all:13.4g} "
+    print(f"{label + ' (' + str(args.workers) + ' cores)':30} {rate_all:13.4g} "
           f"{rate_all / rate_one:9.1f}x {rate_all / rate_one / args.workers:8.1f}x "
           f"{1e9 / rate_all:13.0f}")
-    print(f"  batched traces equal one by one (N={sizes[0]}, first {len(alone)}): {same}")
+    print(f"  batched figures equal one by one (N={sizes[0]}, first {len(alone)}): {same}")
     at = next((r for r in rows if r[0] == 1024), rows[-1])
     per_period = FLOPS_PER_STEP * (at[2] + at[3])
     limit = flops / per_period

@@ -24,6 +24,8 @@ REPO = Path(__file__).resolve().parents[1]
 ON_A_BUS = ("make demo", "friction-hil hil", "python -m plant_emulator",
             "python -m controller run")
 THE_SUITE = "make test"  # runs this very test: not run again from inside it
+#: The Dask set-up (a scheduler, workers, a study pointed at them): tests/test_readme_dask.py
+ON_A_CLUSTER = ("dask scheduler", "dask worker")
 OFFLINE = ("friction-hil ", "python -m controller.bus.busload", "make lint", "make baselines",
            "make bench")  # make bench: bench_hil.py runs on the bus, the others here
 
@@ -32,8 +34,13 @@ def test_every_readme_command_is_run_by_a_test() -> None:
     cmds = readme_commands()
     assert "make demo" in cmds and "make test" in cmds  # the two commands stay
     unknown = [c for c in cmds if c != THE_SUITE and not c.startswith(ON_A_BUS)
-               and not c.startswith(OFFLINE)]
+               and not c.startswith(OFFLINE) and not on_a_cluster(c)]
     assert unknown == [], f"README commands no test runs: {unknown}"
+
+
+def on_a_cluster(cmd: str) -> bool:
+    """A command of the README's Dask set-up (run by tests/test_readme_dask.py)."""
+    return cmd.startswith(ON_A_CLUSTER) or "--scheduler tcp://" in cmd
 
 
 def _run(args: list[str], cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess[str]:
@@ -45,7 +52,7 @@ def test_the_offline_readme_commands_run_as_shown(tmp_path: Path) -> None:
     """In the README's order, in a fresh folder (so out/ramp exists for `pe` as it would)."""
     ran = []
     for cmd in readme_commands():
-        if not cmd.startswith(OFFLINE) or cmd.startswith(ON_A_BUS):
+        if not cmd.startswith(OFFLINE) or cmd.startswith(ON_A_BUS) or on_a_cluster(cmd):
             continue
         for variant in expand_optional(cmd):
             if variant.startswith("make "):

@@ -314,7 +314,7 @@ def write_study(study: Study, out_dir: str | Path, worst: int = 5) -> dict[str, 
 def _title(study: Study) -> str:
     b = study.base
     pe = " + ".join(f"{100 * t.amplitude:g} cm @ {t.hz:g} Hz" for t in b.pe) or "no p.e."
-    return (f"{b.controller}, task {b.task}, {pe}, plant {b.variant}, {b.duration:g} s; "
+    return (f"{b.controller}, task {b.task}, {pe}, plant {b.variant}, {b.duration:g} s\n"
             f"{study.samples} samples (seed {study.seed}): " + ", ".join(
                 v.text for v in study.varies))
 
@@ -333,7 +333,7 @@ def distribution_figure(study: Study) -> Figure:
             for p, style in ((50, "--"), (95, ":")):
                 x = float(np.percentile(v, p))
                 for ax in (hist, cdf):
-                    ax.axvline(x, color="tab:red", linestyle=style, label=f"p{p} {x:.4g}")
+                    ax.axvline(x, color="tab:red", linestyle=style, label=f"p{p} {x:.7g}")
         hist.set_xlabel(label)
         hist.set_ylabel("samples")
         cdf.set_xlabel(label)

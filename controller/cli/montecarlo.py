@@ -56,12 +56,12 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     print(f"{study.samples} samples of {base.task}/{base.controller} ({base.variant} plant, "
           f"{base.duration:g} s) in {study.wall_time_s:.1f} s on {study.where} "
           f"({study.samples / study.wall_time_s:.1f} samples/s)")
-    print(f"{'figure':<16} {'p5':>10} {'p50':>10} {'p95':>10} {'max':>10}")
+    print(f"{'figure':<17} {'p5':>12} {'p50':>12} {'p95':>12} {'max':>12}")
     for name, _, scale in PLOTTED:
         if name in pct:
             p = pct[name]
             unit = " cm" if scale == 100.0 else ""
-            print(f"{name + unit:<16} " + " ".join(f"{scale * p[k]:10.4g}" for k in
+            print(f"{name + unit:<17} " + " ".join(f"{scale * p[k]:12.7g}" for k in
                                                    ("p5", "p50", "p95", "p100")))
     failed = study.samples - len(study.values("rms_error_m"))
     if failed:
