@@ -94,3 +94,17 @@ def test_bad_input_is_one_line_and_exit_2(args: list[str], message: str, tmp_pat
     err = capsys.readouterr().err
     assert rc == 2 and message in err and len(err.strip().splitlines()) == 1, err
     assert not (out / "samples.csv").exists()
+
+
+def test_dask_is_imported_only_for_a_scheduler() -> None:
+    """simulate, sweep and a local montecarlo never load dask (it costs ~1 s)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from controller.cli.main import main; "
+            "import controller.analysis.montecarlo, controller.bench.batch; "
+            "assert main(['simulate', '--task', 'ramp', '--duration', '0.01', '--json']) == 0; "
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'dask', 'distributed'}))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert res.stdout.strip().splitlines()[-1] == "[]"
