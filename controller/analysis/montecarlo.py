@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from controller.analysis.plots import new_figure, save_figure
 from controller.bench.batch import DEFAULT_CHUNK, BatchResult, run_batch
@@ -340,6 +341,7 @@ def distribution_figure(study: Study) -> Figure:
         cdf.set_ylabel("share of samples <= x")
         cdf.set_ylim(0.0, 1.0)
         for ax in (hist, cdf):
+            ax.xaxis.set_major_locator(MaxNLocator(6))
             ax.grid(True, alpha=0.3)
             ax.legend(fontsize="small")
     failed = study.samples - len(study.values("rms_error_m"))
