@@ -28,8 +28,8 @@ from controller.bench.scenario import Scenario, run_scenario
 if TYPE_CHECKING:
     from controller.bench.cluster import Cluster
 
-__all__ = ["DEFAULT_CHUNK", "BatchResult", "Chunk", "plan_chunks", "run_batch", "run_chunk",
-           "run_one"]
+__all__ = ["DEFAULT_CHUNK", "BatchResult", "Chunk", "one_by_one_note", "plan_chunks",
+           "run_batch", "run_chunk", "run_one"]
 
 DEFAULT_CHUNK = 1024  # scenarios a chunk at most (the batched loop's best rate is N ~ 1k)
 
@@ -62,6 +62,19 @@ def plan_chunks(items: Sequence[Scenario], chunk_size: int = DEFAULT_CHUNK,
             part = tuple(idx[a:a + size])
             chunks.append(Chunk(part, tuple(items[i] for i in part), True))
     return sorted(chunks, key=lambda c: c.indices[0])
+
+
+def one_by_one_note(items: Sequence[Scenario]) -> str | None:
+    """A line saying which scenarios the batch runs one by one and why (None: none)."""
+    reasons: dict[str, int] = {}
+    for s in items:
+        why = unbatched(s)
+        if why is not None:
+            reasons[why] = reasons.get(why, 0) + 1
+    if not reasons:
+        return None
+    return "; ".join(f"{n} of {len(items)} scenario(s) run one by one, not batched: {why}"
+                     for why, n in reasons.items())
 
 
 def run_one(scenario: Scenario) -> BatchResult:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from controller.cli.args import check_out_dir
 from controller.cli.cluster_args import (
@@ -30,6 +31,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
         sample_scenarios,
         write_study,
     )
+    from controller.bench.batch import one_by_one_note
 
     base = scenario_from_args(args)
     check_cluster_arguments(args)
@@ -42,6 +44,9 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     except StudyError as exc:
         raise CliError(str(exc)) from None
     check_out_dir(args.out, OUTPUT_FILES)
+    note = one_by_one_note(scenarios[:1])
+    if note is not None:  # every sample shares the base's controller and arithmetic
+        print(f"note: {note.replace('1 of 1 scenario(s)', 'every sample')}", file=sys.stderr)
     cluster = cluster_from_args(args)
     try:
         study = run_study(base, varies, args.samples, args.seed, args.workers,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -24,6 +25,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     check_cluster_arguments(args)
     check_out_dir(args.out, ("sweep.csv", "sweep.png"))
     n = len(args.gamma) * len(args.pe_amplitude)
+    from controller.bench.batch import one_by_one_note
+
+    note = one_by_one_note([scenario])
+    if note is not None:
+        print(f"note: {note.replace('1 of 1 scenario(s)', 'every scenario')}",
+              file=sys.stderr)
     cluster = cluster_from_args(args)
     start = time.perf_counter()
     try:

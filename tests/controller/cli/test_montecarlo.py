@@ -108,3 +108,14 @@ def test_dask_is_imported_only_for_a_scheduler() -> None:
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert res.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_fixed_point_says_it_runs_one_by_one(tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(["montecarlo", "--task", "step", "--controller", "adaptive", "--arith", "fixed",
+               "--duration", "0.3", "--samples", "2", "--workers", "1", "--vary",
+               "plant.v0=normal:1e-3:1e-4", "--out", str(tmp_path / "fx")])
+    assert rc == 0
+    err = capsys.readouterr().err
+    assert "every sample run one by one, not batched: fixed-point arithmetic" in err
+    assert len(_rows(tmp_path / "fx" / "samples.csv")) == 2
