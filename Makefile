@@ -38,6 +38,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_codec.py
 	$(PY) benchmarks/bench_hil.py --duration 60 --rate 1000
 	$(PY) benchmarks/bench_canopen_pdo.py --seconds 20
+	$(PY) benchmarks/bench_thesis_cia402.py --duration 30
 
 # ruff, then the import contracts of the layers (.importlinter) and the generated headers.
 lint: $(STAMP)

@@ -4,7 +4,7 @@
 For hosts whose kernel lacks SocketCAN. The guest boots Debian's stock kernel
 (``linux-image-amd64``) under TCG with a busybox initramfs, mounts the host's root
 read-only over virtio-9p (with a tmpfs overlay) and the work folder read-write at its
-host path, loads can/can_raw/vcan, brings up ``vcan0`` and runs the command chrooted
+host path, loads can/can_raw/can_bcm/vcan, brings up ``vcan0`` and runs the command chrooted
 into the host's root, so the host's virtualenv works unchanged. The command's stdout
 and stderr stream to the host's and its exit code is returned. The guest has no
 network interface (``-nic none``). The guest kernel boots with ``preempt=full`` (Debian's
@@ -50,7 +50,10 @@ QEMU = "qemu-system-x86_64"
 KERNEL_META_PACKAGE = "linux-image-amd64"
 INIT_SCRIPT = Path(__file__).with_name("vcan_vm_init.sh")
 # Modules the guest needs; their dependencies are added from each .ko's modinfo.
-GUEST_MODULES = ("virtio_pci", "9pnet_virtio", "9p", "overlay", "can", "can_raw", "vcan")
+#: can_bcm: python-can's socketcan send_periodic (the CiA 402 master's kernel-timed SYNC
+#: and heartbeat) goes through the broadcast manager.
+GUEST_MODULES = ("virtio_pci", "9pnet_virtio", "9p", "overlay", "can", "can_raw", "can_bcm",
+                 "vcan")
 ENV_PASSTHROUGH = ("PATH", "HOME", "PYTHONPATH")
 KERNEL_ARGS = "console=ttyS0 panic=-1 mitigations=off preempt=full"
 KERNEL_QUIET = " quiet loglevel=0"
@@ -329,7 +332,12 @@ def cache_root() -> Path:
 
 
 def _kit_complete(kit: Path) -> bool:
-    return (kit / "kit.json").is_file()
+    """A finished kit that has every module of GUEST_MODULES (an older kit lacks some)."""
+    try:
+        meta = json.loads((kit / "kit.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return {f"{m}.ko" for m in GUEST_MODULES} <= set(meta.get("modules", ()))
 
 
 def _build_kit(package: str, kit: Path) -> None:
@@ -385,7 +393,7 @@ def _build_kit(package: str, kit: Path) -> None:
         }
         (stage / "kit.json").write_text(json.dumps(meta, indent=2) + "\n")
         if kit.exists() and not _kit_complete(kit):
-            shutil.rmtree(kit)  # left over from an interrupted build
+            shutil.rmtree(kit)  # left over from an interrupted build, or an older kit
         try:
             os.rename(stage, kit)
         except OSError as exc:  # another process built it meanwhile

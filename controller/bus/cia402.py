@@ -140,6 +140,22 @@ QUICK_STOP_OPTIONS = frozenset({0, 1, 2, 5, 6})
 FAULT_REACTION_OPTIONS = frozenset({0, 1, 2})
 
 
+#: The commanded transitions of the device FSA (CiA 402 numbers), besides disable voltage
+#: (to SWITCH ON DISABLED from every powered state) and 16 (quick stop option 5..8).
+_TRANSITIONS: dict[tuple[State, Command], State] = {
+    (State.SWITCH_ON_DISABLED, Command.SHUTDOWN): State.READY_TO_SWITCH_ON,  # 2
+    (State.READY_TO_SWITCH_ON, Command.QUICK_STOP): State.SWITCH_ON_DISABLED,  # 7
+    (State.READY_TO_SWITCH_ON, Command.SWITCH_ON): State.SWITCHED_ON,  # 3
+    (State.READY_TO_SWITCH_ON, Command.ENABLE_OPERATION): State.OPERATION_ENABLED,  # 3 + 4
+    (State.SWITCHED_ON, Command.QUICK_STOP): State.SWITCH_ON_DISABLED,  # 10
+    (State.SWITCHED_ON, Command.SHUTDOWN): State.READY_TO_SWITCH_ON,  # 6
+    (State.SWITCHED_ON, Command.ENABLE_OPERATION): State.OPERATION_ENABLED,  # 4
+    (State.OPERATION_ENABLED, Command.QUICK_STOP): State.QUICK_STOP_ACTIVE,  # 11
+    (State.OPERATION_ENABLED, Command.SHUTDOWN): State.READY_TO_SWITCH_ON,  # 8
+    (State.OPERATION_ENABLED, Command.SWITCH_ON): State.SWITCHED_ON,  # 5
+}
+
+
 def transition(state: State, controlword: int, previous_controlword: int,
                quick_stop_option: int = 2) -> State:
     """The device's next state after receiving `controlword` (previous: the one before,
@@ -155,37 +171,11 @@ def transition(state: State, controlword: int, previous_controlword: int,
         return state
     if cmd is Command.DISABLE_VOLTAGE:
         return State.SWITCH_ON_DISABLED  # 7, 9, 10, 12
-    if state is State.SWITCH_ON_DISABLED:
-        return State.READY_TO_SWITCH_ON if cmd is Command.SHUTDOWN else state  # 2
-    if state is State.READY_TO_SWITCH_ON:
-        if cmd is Command.QUICK_STOP:
-            return State.SWITCH_ON_DISABLED  # 7
-        if cmd is Command.SWITCH_ON:
-            return State.SWITCHED_ON  # 3
-        if cmd is Command.ENABLE_OPERATION:
-            return State.OPERATION_ENABLED  # 3 + 4
-        return state
-    if state is State.SWITCHED_ON:
-        if cmd is Command.QUICK_STOP:
-            return State.SWITCH_ON_DISABLED  # 10
-        if cmd is Command.SHUTDOWN:
-            return State.READY_TO_SWITCH_ON  # 6
-        if cmd is Command.ENABLE_OPERATION:
-            return State.OPERATION_ENABLED  # 4
-        return state
-    if state is State.OPERATION_ENABLED:
-        if cmd is Command.QUICK_STOP:
-            return State.QUICK_STOP_ACTIVE  # 11
-        if cmd is Command.SHUTDOWN:
-            return State.READY_TO_SWITCH_ON  # 8
-        if cmd is Command.SWITCH_ON:
-            return State.SWITCHED_ON  # 5
-        return state
-    if state is State.QUICK_STOP_ACTIVE:
-        if cmd is Command.ENABLE_OPERATION and quick_stop_option in (5, 6):
-            return State.OPERATION_ENABLED  # 16
-        return state
-    raise AssertionError(state)  # pragma: no cover - every state is handled above
+    if state is State.QUICK_STOP_ACTIVE and cmd is Command.ENABLE_OPERATION:
+        return State.OPERATION_ENABLED if quick_stop_option in (5, 6) else state  # 16
+    return _TRANSITIONS.get((state, cmd), state)
+
+
 
 
 #: The controlword that moves a drive from each state one step towards OPERATION ENABLED

@@ -116,3 +116,11 @@ def test_the_real_drive_commands_run_against_the_emulated_drive(hil_env, tmp_pat
         assert res.returncode == 0, res.stderr
         assert "tick 0" in res.stderr and "LATCHED FAULT" not in res.stderr, res.stderr
         assert "disable operation, NMT pre-operational" in res.stderr
+
+
+def test_make_bench_thesis_cia402_runs(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    line = next(c for c in make_lines(REPO, "bench") if "bench_thesis_cia402.py" in c)
+    args = [*bench_argv(line), "--transport", hil_env.transport]
+    res = _run(args, REPO)
+    assert res.returncode == 0, f"{shlex.join(args)}\n{res.stdout}\n{res.stderr}"
+    assert res.stdout.count("lockstep equals the offline CST bench bit for bit: True") == 2
