@@ -1,6 +1,7 @@
 """The thesis' tasks through the CiA 402 profile, against the offline bench, in one run.
 
-    python benchmarks/bench_thesis_cia402.py [--duration 30] [--transport auto] [--skip-hil]
+    python benchmarks/bench_thesis_cia402.py [--duration 30] [--rate 1000] [--transport auto]
+        [--skip-hil]
 
 Task 1 (ramp) with 1 cm 2 Hz p.e. and the step with 2 cm 5 Hz, adaptive compensator, 1 kHz:
 tracking over the second half (max |e|, rms e to the nominal trajectory, stick fraction)
@@ -38,15 +39,18 @@ def offline(s: Scenario, wire: WireModel | None):  # -> Metrics
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=30.0)
+    ap.add_argument("--duration", type=float, default=30.0, help="s (default 30)")
+    ap.add_argument("--rate", type=float, default=1000.0,
+                    help="loop rate in Hz (default 1000, the thesis' 1 ms)")
     ap.add_argument("--transport", default="auto",
                     choices=("auto", "socketcan", "udp-loopback"))
     ap.add_argument("--skip-hil", action="store_true", help="offline rows only")
     args = ap.parse_args()
-    print(f"adaptive compensator, 1 kHz, {args.duration:g} s; second half: max |e|, rms e "
-          "[cm] to the nominal trajectory, stick fraction")
+    print(f"adaptive compensator, {args.rate:g} Hz, {args.duration:g} s; second half: "
+          "max |e|, rms e [cm] to the nominal trajectory, stick fraction")
     for task, tone in TASKS:
-        s = Scenario(task=task, controller="adaptive", duration=args.duration, pe=(tone,))
+        s = Scenario(task=task, controller="adaptive", duration=args.duration, rate_hz=args.rate,
+                     pe=(tone,))
         cfg = HilConfig(s, "lockstep", args.transport, limits=LIMITS, plot=False,
                         drive="cia402")
         rows = [("offline, no wire", offline(s, None)[0]),

@@ -319,7 +319,7 @@ class HilConfig:
     @property
     def scaling(self) -> AxisScaling:
         """cia402: the axis units both nodes use (the EDS's, with the drive's torque limit
-        just above the force limit, as the master sets it)."""
+        just above the force limit, as the master sets it). Reads the EDS: take it once."""
         settings = Cia402Settings(self.node_id)
         return settings.axis_scaling(settings.object_dictionary(), self.limits.force)
 

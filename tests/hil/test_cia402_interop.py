@@ -70,6 +70,7 @@ def test_basenode402_walks_the_emulated_drive(hil_env, tmp_path) -> None:  # typ
         node.nmt.add_heartbeat_callback(heard.append)
         drive = sess.spawn("drive", [*_drive_argv(tmp_path), *hil_env.rt_args()])
         beat = None
+        syncing = False
         try:
             _wait(lambda: heard[:1] == [0], "the boot-up message")
             _wait(lambda: 0x7F in heard, "a PRE-OPERATIONAL heartbeat")
@@ -86,6 +87,7 @@ def test_basenode402_walks_the_emulated_drive(hil_env, tmp_path) -> None:  # typ
             assert node.op_mode == CST and node.sdo[eds.MODES].raw == cia402.MODE_CST
             node.nmt.state = "OPERATIONAL"
             network.sync.start(period)
+            syncing = True
             node.rpdo[1]["Controlword"].raw = 0
             node.rpdo[1]["Target torque"].raw = 0
             node.rpdo[1].start(period)
@@ -109,12 +111,14 @@ def test_basenode402_walks_the_emulated_drive(hil_env, tmp_path) -> None:  # typ
             node.state = "SWITCH ON DISABLED"
             node.rpdo[1].stop()
             network.sync.stop()
+            syncing = False
             node.nmt.state = "PRE-OPERATIONAL"  # the session ends: the drive exits
             drive.proc.wait(30.0)
         finally:
             if beat is not None:
                 beat.stop()
-            network.sync.stop()
+            if syncing:  # once: SocketCAN's broadcast manager refuses a second delete
+                network.sync.stop()
             node.rpdo[1].stop()
             network.disconnect()
     assert drive.proc.returncode == 1  # it ran, and a fault reaction ran

@@ -72,8 +72,8 @@ def test_lockstep_equals_the_offline_bench_with_one_period_of_delay(lockstep) ->
     assert res.summary.hil.drive_profile == "cia402" and res.summary.status == "ok"
     # the delay is really there: interval 0 gets nothing, interval k the force of k - 1
     assert res.trace["u_applied"][0] == 0.0
-    q = np.array([cfg.scaling.force_n(cfg.scaling.torque_permille(u))
-                  for u in res.trace["u"][:-1]])
+    sc = cfg.scaling  # once: the property reads the EDS
+    q = np.array([sc.force_n(sc.torque_permille(u)) for u in res.trace["u"][:-1]])
     assert np.array_equal(res.trace["u_applied"][1:], q)
     assert list(res.drive["cmd_tick"][:3]) == [-1, 0, 1]
     REPORT.append(f"cia402 lockstep adaptive: {s.n_steps} ticks bit-exact with the "

@@ -1,5 +1,10 @@
 """The README commands that need a CAN bus, run as shown (durations shortened; in the
-QEMU guest the loop rate too: Python there is 16-30x slower)."""
+QEMU guest the loop rate too: Python there is 16-30x slower).
+
+CI runs them all natively (udp-loopback); the ones marked `vcan` (the demo, the node
+commands, "On a real drive") also in the vcan0 guest. The benchmarks and the README's
+`hil` examples run natively only: their figures are native 1 kHz ones, and the guest
+covers the same runs in test_hil_cia402 / test_hil_lockstep."""
 
 from __future__ import annotations
 
@@ -14,8 +19,6 @@ import pytest
 
 from controller.bench.hil import Session
 from tests.readme_commands import argv, bench_argv, make_lines, readme_commands, shortened
-
-pytestmark = pytest.mark.vcan  # CI also runs these in the vcan0 guest
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -38,12 +41,28 @@ def _bus(hil_env, cmd: str) -> str:  # type: ignore[no-untyped-def]
     return f"{cmd} --transport {hil_env.transport}"
 
 
-def test_make_demo_and_the_hil_example_run(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
+def _demo() -> str:
     demo = make_lines(REPO, "demo")[-1]
     demo = demo.replace(demo.split()[0], "friction-hil", 1)  # .venv/bin/friction-hil
-    demo = re.sub(r"--out \S+", "--out out/demo", demo)
-    cmds = [demo] + [c for c in readme_commands() if c.startswith("friction-hil hil")]
-    assert len(cmds) >= 2
+    return re.sub(r"--out \S+", "--out out/demo", demo)
+
+
+def _hil_examples() -> list[str]:
+    cmds = [c for c in readme_commands() if c.startswith("friction-hil hil")]
+    assert len(cmds) >= 3  # own frames in lockstep, CiA 402 lockstep and real time
+    return cmds
+
+
+@pytest.mark.vcan
+def test_make_demo_runs(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    _run_hil_lines([_demo()], hil_env, tmp_path)
+
+
+def test_the_readme_hil_examples_run(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    _run_hil_lines(_hil_examples(), hil_env, tmp_path)
+
+
+def _run_hil_lines(cmds: list[str], hil_env, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     for cmd in cmds:
         line = _bus(hil_env, _rate(shortened(cmd, 1.0 if "lockstep" not in cmd else 0.2),
                                    hil_env))
@@ -52,6 +71,7 @@ def test_make_demo_and_the_hil_example_run(hil_env, tmp_path) -> None:  # type: 
         assert "no faults" in res.stdout, res.stdout
 
 
+@pytest.mark.vcan
 def test_the_two_node_commands_run_together_on_a_bus(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
     """The README's drive emulator and controller lines, on the test bus instead of can0."""
     drive_cmd = next(c for c in readme_commands() if c.startswith("python -m plant_emulator"))
@@ -97,6 +117,7 @@ def test_make_bench_canopen_pdo_runs(hil_env, tmp_path) -> None:  # type: ignore
     assert "canopen" in res.stdout and "direct / canopen" in res.stdout
 
 
+@pytest.mark.vcan
 def test_the_real_drive_commands_run_against_the_emulated_drive(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
     """'On a real drive': probe, then run with the axis file, against the emulated CiA 402
     drive on the test bus (--bus-config replaces the file's [bus]; the rate is the
@@ -121,6 +142,8 @@ def test_the_real_drive_commands_run_against_the_emulated_drive(hil_env, tmp_pat
 def test_make_bench_thesis_cia402_runs(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
     line = next(c for c in make_lines(REPO, "bench") if "bench_thesis_cia402.py" in c)
     args = [*bench_argv(line), "--transport", hil_env.transport]
+    if hil_env.where == "guest":  # 1 kHz real time is beyond the guest (see conftest)
+        args += ["--rate", repr(hil_env.rate_hz)]
     res = _run(args, REPO)
     assert res.returncode == 0, f"{shlex.join(args)}\n{res.stdout}\n{res.stderr}"
     assert res.stdout.count("lockstep equals the offline CST bench bit for bit: True") == 2
