@@ -301,15 +301,15 @@ class ControllerNode:
     def run(self) -> None:
         """Bring the drive up, loop until the last tick, a signal or idle exit; then
         zero force and the drive left safe."""
-        try:
-            with gc_paused():
+        with gc_paused():  # close too: the collection at its exit can take tens of ms,
+            try:             # which a drive would see as SYNC lost (a thread's SYNC)
                 first = self.drive.open()
                 if first is not None:
                     self._on_sample(first)
                 self._run()
-        finally:
-            self.mode = frames.Mode.SAFE_STOP
-            self.drive.close(self)
+            finally:
+                self.mode = frames.Mode.SAFE_STOP
+                self.drive.close(self)
 
     def _run(self) -> None:
         t0 = time.monotonic()

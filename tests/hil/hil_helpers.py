@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import os
+import signal
+import threading
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -74,3 +77,29 @@ def scenario(*argv: str):  # -> Scenario
 
 
 REPORT: list[str] = []  # timing lines printed at the end of the session (conftest)
+
+
+class ControllerKiller:
+    """Kills the run's controller (SIGKILL) once `log` holds `text` (after `delay` s), from
+    a thread; `killed_at` holds the monotonic time of each kill."""
+
+    def __init__(self, out: Path, log: str, text: str, delay: float = 0.0) -> None:
+        self.killed_at: list[float] = []
+        self._args = (out, out / log, text, delay)
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        out, log, text, delay = self._args
+        end = time.monotonic() + 300
+        while time.monotonic() < end and text not in (log.read_text() if log.exists()
+                                                      else ""):
+            time.sleep(0.05)
+        time.sleep(delay)
+        for pid in alive_pids_mentioning(str(out / "controller.csv")):
+            os.kill(pid, signal.SIGKILL)
+            self.killed_at.append(time.monotonic())
+
+    def join(self) -> list[float]:
+        self._thread.join(10)
+        return self.killed_at

@@ -16,9 +16,6 @@ controller leaves the drive safe. Nothing is lost in the logs.
 from __future__ import annotations
 
 import json
-import os
-import signal
-import threading
 import time
 from pathlib import Path
 
@@ -27,6 +24,7 @@ import numpy as np
 import pytest
 from hil_helpers import (
     REPORT,
+    ControllerKiller,
     alive_pids_mentioning,
     differing_columns,
     missing_from_log,
@@ -124,6 +122,8 @@ def test_realtime_misses_within_budget_and_the_replay_is_bit_exact(realtime) -> 
     n = res.summary.n_steps
     assert n == s.n_steps and res.summary.status == "ok"
     assert res.summary.deadline_misses <= MISS_BUDGET * n, res.summary.late_ticks
+    drive = json.loads((realtime["out"] / "drive.json").read_text())
+    assert drive["faults"] == 0 and drive["end_reason"].startswith("the master ended"), drive
     applied = [int(k) for k in res.drive["cmd_tick"]]
     replay = offline_replay(s, applied, scaling=cfg.scaling)
     assert differing_columns(res.trace, replay) == {}
@@ -303,25 +303,10 @@ def test_a_killed_controller_leaves_the_drive_safe(hil_env, tmp_path) -> None:
                  repr(hil_env.rate_hz))
     cfg = HilConfig(s, "realtime", hil_env.transport, plot=False, drive="cia402",
                     node_id=NODE)
-    killed: list[float] = []
-
-    def kill() -> None:
-        log = tmp_path / "controller.log"
-        end = time.monotonic() + 300
-        while time.monotonic() < end and "tick 0" not in (log.read_text() if log.exists()
-                                                           else ""):
-            time.sleep(0.05)
-        time.sleep(0.2)
-        for pid in alive_pids_mentioning(str(tmp_path / "controller.csv")):
-            os.kill(pid, signal.SIGKILL)
-            killed.append(time.monotonic())
-
-    killer = threading.Thread(target=kill, daemon=True)
-    killer.start()
+    killer = ControllerKiller(tmp_path, "controller.log", "tick 0", delay=0.2)
     with pytest.raises(HilError, match="controller was killed by SIGKILL"):
         run_hil(cfg, tmp_path)
-    killer.join(10)
-    assert killed
+    assert killer.join()
     drive_log = (tmp_path / "drive.log").read_text()
     assert "FAULT REACTION" in drive_log
     assert "0x8130" in drive_log or "0x8700" in drive_log or "0x8250" in drive_log

@@ -7,12 +7,11 @@ import json
 import math
 import os
 import signal
-import threading
 import time
 
 import numpy as np
 import pytest
-from hil_helpers import REPORT, alive_pids_mentioning, bitwise_equal, scenario
+from hil_helpers import REPORT, ControllerKiller, alive_pids_mentioning, bitwise_equal, scenario
 
 from controller.bench.closed_loop import TRACE_COLUMNS, WIRE_COLUMNS, WireModel, run_closed_loop
 from controller.bench.hil import HilConfig, HilError, Session, run_hil
@@ -40,23 +39,11 @@ def test_crashed_controller_is_reported_the_drive_goes_safe_and_nothing_is_left(
     cfg = HilConfig(s, "realtime", hil_env.transport, cmd_timeout_cycles=5, plot=False,
                     log_frames=False)
 
-    def kill_controller() -> None:
-        drive_log = tmp_path / "drive.log"
-        end = time.monotonic() + 300
-        while time.monotonic() < end and "controller reports mode RUN" not in \
-                (drive_log.read_text() if drive_log.exists() else ""):
-            time.sleep(0.05)
-        for pid in alive_pids_mentioning(str(tmp_path / "controller.csv")):
-            os.kill(pid, signal.SIGKILL)
-            killed_at.append(time.monotonic())
-
-    killed_at: list[float] = []
-    killer = threading.Thread(target=kill_controller, daemon=True)
-    killer.start()
+    killer = ControllerKiller(tmp_path, "drive.log", "controller reports mode RUN")
     with pytest.raises(HilError, match="controller was killed by SIGKILL"):
         run_hil(cfg, tmp_path)
     noticed = time.monotonic()
-    killer.join(10)
+    killed_at = killer.join()
     assert killed_at and noticed - killed_at[0] < 1.0 + 5.0  # seen in 1 s; stopping: 5 s
     assert alive_pids_mentioning(str(tmp_path)) == []
     assert "SAFE TORQUE OFF" in (tmp_path / "drive.log").read_text()
@@ -70,24 +57,11 @@ def test_a_dead_controller_in_lockstep_stops_the_run_within_a_second(hil_env, tm
     about 50 s); the harness must see the death itself and say who died."""
     s = scenario("--task", "ramp", "--duration", "600", "--rate", "1000")
     cfg = HilConfig(s, "lockstep", hil_env.transport, plot=False, log_frames=False)
-    killed_at: list[float] = []
-
-    def kill_controller() -> None:
-        ctrl_log = tmp_path / "controller.log"
-        end = time.monotonic() + 300
-        while time.monotonic() < end and "drive reports mode RUN" not in \
-                (ctrl_log.read_text() if ctrl_log.exists() else ""):
-            time.sleep(0.05)
-        for pid in alive_pids_mentioning(str(tmp_path / "controller.csv")):
-            os.kill(pid, signal.SIGKILL)
-            killed_at.append(time.monotonic())
-
-    killer = threading.Thread(target=kill_controller, daemon=True)
-    killer.start()
+    killer = ControllerKiller(tmp_path, "controller.log", "drive reports mode RUN")
     with pytest.raises(HilError, match=r"controller was killed by SIGKILL \(exit code -9\)"):
         run_hil(cfg, tmp_path)
     stopped = time.monotonic()
-    killer.join(10)
+    killed_at = killer.join()
     assert killed_at
     REPORT.append(f"lockstep, controller killed: run stopped {stopped - killed_at[0]:.2f} s "
                   "after the kill (nodes stopped and files finished included)")
