@@ -1,5 +1,6 @@
 """The frame logger process of the harness: every frame on the bus into a python-can log
-file (BLF, ASC, ...), until SIGTERM, then until the bus has been quiet for `drain_s`.
+file (BLF, ASC, ...), until SIGTERM, then until the bus has been quiet for `drain_s`
+(counted from the stop at the earliest).
 
 A BLF file is checkpointed every `CHECKPOINT_S`: the frames buffered so far go out as a
 container and the file header is rewritten with the real start time, the frame count and
@@ -112,6 +113,9 @@ def log_frames(bus: can.BusABC, out: Path, summary: Path | None = None,
             if checkpoint is not None and time.monotonic() >= next_checkpoint:
                 checkpoint()
                 next_checkpoint = time.monotonic() + CHECKPOINT_S
+        # Quiet for drain_s counted from the stop at the earliest: the notifier thread may
+        # still hold queued frames it had no CPU for while the nodes were finishing.
+        last[0] = max(last[0], time.monotonic())
         while time.monotonic() - last[0] < drain_s:  # until the bus has been quiet
             time.sleep(0.05)
     finally:
