@@ -16,6 +16,7 @@ controller leaves the drive safe. Nothing is lost in the logs.
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 
@@ -47,6 +48,7 @@ WIDE = Limits(force=40.0, x_min=-3.9, x_max=3.9, v_max=3.9)  # equality, not sup
 HARMLESS = ("tpdo-dlc", "sync-bad", "nmt-bad", "sdo-bad", "canopen-flood")
 COUNT = 5
 MISS_BUDGET = 0.001
+PLATFORM_LIMIT = 0.05  # more cycles than this lost to platform stalls: nothing measured
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +114,8 @@ def realtime(hil_env, tmp_path_factory) -> dict:
     s = scenario("--task", "ramp", "--controller", "static", "--duration",
                  repr(ticks / hil_env.rate_hz), "--rate", repr(hil_env.rate_hz))
     cfg = HilConfig(s, "realtime", hil_env.transport, limits=WIDE, plot=False,
-                    drive="cia402", node_id=NODE, rt_priority=hil_env.rt_priority)
+                    drive="cia402", node_id=NODE, rt_priority=hil_env.rt_priority,
+                    sentinel=True)
     return {"res": run_hil(cfg, out), "scenario": s, "cfg": cfg, "out": out,
             "env": hil_env}
 
@@ -121,7 +124,14 @@ def test_realtime_misses_within_budget_and_the_replay_is_bit_exact(realtime) -> 
     res, s, cfg = realtime["res"], realtime["scenario"], realtime["cfg"]
     n = res.summary.n_steps
     assert n == s.n_steps and res.summary.status == "ok"
-    assert res.summary.deadline_misses <= MISS_BUDGET * n, res.summary.late_ticks
+    # as in test_hil_realtime: the budget is the loop's; stalls of the whole platform (seen
+    # by the SCHED_FIFO 99 sentinels) are counted apart, and may not eat the measurement
+    a = res.summary.miss_attribution
+    if os.geteuid() == 0 and realtime["env"].rt_priority:
+        assert a.available, a.reason
+    assert len(a.loop) + len(a.platform) == res.summary.deadline_misses
+    assert len(a.platform) <= PLATFORM_LIMIT * n, f"platform stalled {len(a.platform)} cycles"
+    assert len(a.loop) <= MISS_BUDGET * n, a.loop
     drive = json.loads((realtime["out"] / "drive.json").read_text())
     assert drive["faults"] == 0 and drive["end_reason"].startswith("the master ended"), drive
     applied = [int(k) for k in res.drive["cmd_tick"]]
@@ -129,15 +139,16 @@ def test_realtime_misses_within_budget_and_the_replay_is_bit_exact(realtime) -> 
     assert differing_columns(res.trace, replay) == {}
     t = res.summary.turnaround_us
     REPORT.append(f"cia402 realtime {realtime['env'].where} {res.summary.hil.bus} at "
-                  f"{s.rate_hz:g} Hz, {n} cycles: {res.summary.deadline_misses} late "
-                  f"(budget {MISS_BUDGET * n:g}); turnaround us p50 {t.p50:.0f} p99 "
-                  f"{t.p99:.0f} max {t.max:.0f}; replay bit-exact")
+                  f"{s.rate_hz:g} Hz, {n} cycles: {res.summary.deadline_misses} late, "
+                  f"{len(a.loop)} by the loop (budget {MISS_BUDGET * n:g}); turnaround us "
+                  f"p50 {t.p50:.0f} p99 {t.p99:.0f} max {t.max:.0f}; replay bit-exact")
 
 
 def test_realtime_timing_is_measured_and_never_negative(realtime) -> None:
     res = realtime["res"]
     rtt = res.summary.loop_rtt_us
-    assert rtt.n >= res.summary.n_steps - 2 and rtt.p50 > 0
+    # every cycle on time has its round trip (a late one has none)
+    assert rtt.n >= res.summary.n_steps - 2 - res.summary.deadline_misses and rtt.p50 > 0
     assert res.summary.turnaround_us.max > 0
     assert res.summary.bus_load.bits_per_cycle > 300  # SYNC, 2 TPDOs, RPDO per cycle
 
