@@ -176,8 +176,6 @@ def transition(state: State, controlword: int, previous_controlword: int,
     return _TRANSITIONS.get((state, cmd), state)
 
 
-
-
 #: The controlword that moves a drive from each state one step towards OPERATION ENABLED
 #: (the master's walk; FAULT needs a fault reset, FAULT REACTION ACTIVE and NOT READY
 #: TO SWITCH ON end by themselves).
