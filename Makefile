@@ -26,9 +26,10 @@ demo: $(STAMP)
 baselines: $(STAMP)
 	$(PY) -m controller.cli.baselines --out out/baselines
 
-# Host suite, then the HIL suite on a real vcan0 (natively, or in the QEMU guest).
+# Host suite (one test file per worker, a worker per core), then the HIL suite on a real
+# vcan0 (natively, or in the QEMU guest).
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadfile
 	tools/run_hil_tests.sh -q
 
 bench: $(STAMP)

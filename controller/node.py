@@ -42,6 +42,7 @@ from controller.law.reference import reference_for
 from controller.runtime.process import Stop, cpu_times
 from controller.runtime.records import RecordStream, write_json
 from controller.runtime.timing import (
+    LOCKSTEP_WINDOW_S,
     ClockMap,
     LatencyStats,
     busy_wait,
@@ -118,7 +119,8 @@ class NodeConfig:
     node's supervision settings. `ticks`: stop after answering tick ticks - 1 (None: run
     until stopped); `idle_exit`: stop after that many seconds without any frame;
     `wall_clock_ticks`: the drive's tick advances with the wall clock (real time; False
-    in lockstep, where the drive waits for every answer)."""
+    in lockstep, where the drive waits for every answer: no deadline or queue flags, and
+    the stale window is `lockstep_timeout` unless `stale_timeout` says otherwise)."""
 
     spec: ControlSpec
     ticks: int | None = None
@@ -128,6 +130,7 @@ class NodeConfig:
     idle_exit: float | None = None
     overruns: dict[int, int] = field(default_factory=dict)  # tick -> busy-wait us (tests)
     wall_clock_ticks: bool = True
+    lockstep_timeout: float = LOCKSTEP_WINDOW_S
 
     def __post_init__(self) -> None:
         if self.spec.rate_hz > schedule.MAX_LOOP_RATE_HZ:
@@ -139,7 +142,7 @@ class NodeConfig:
         if not 1 <= self.stale_cycles < RESYNC_PERIODS:
             raise ValueError(f"stale cycles must be in 1..{RESYNC_PERIODS - 1} (beyond, the "
                              f"8-bit tick is ambiguous), got {self.stale_cycles!r}")
-        for name in ("stale_timeout", "idle_exit"):
+        for name in ("stale_timeout", "idle_exit", "lockstep_timeout"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name.replace('_', ' ')} must be a finite number > 0 s, "
@@ -151,7 +154,9 @@ class NodeConfig:
 
     @property
     def stale_s(self) -> float:
-        return self.stale_timeout if self.stale_timeout else self.stale_cycles * self.dt
+        if self.stale_timeout:
+            return self.stale_timeout
+        return self.stale_cycles * self.dt if self.wall_clock_ticks else self.lockstep_timeout
 
 
 def parse_overrun(text: str) -> tuple[int, int]:
@@ -280,9 +285,11 @@ class ControllerNode:
         if self.last_valid_ns is not None and not self.latched \
                 and t - self.last_valid_ns > self.cfg.stale_s * 1e9:
             silent_ms = (t - self.last_valid_ns) / 1e6
+            window = (f"{self.cfg.stale_cycles} cycles / " if self.cfg.wall_clock_ticks
+                      and not self.cfg.stale_timeout else "")
             self.latch(frames.Fault.FEEDBACK_STALE,
                        f"no valid {self.drive.feedback_name} for {silent_ms:.1f} ms "
-                       f"(> {self.cfg.stale_cycles} cycles / {self.cfg.stale_s * 1e3:.1f} ms)"
+                       f"(> {window}{self.cfg.stale_s * 1e3:.1f} ms)"
                        f", last tick {self.tick}{self.drive.invalid_note()}")
 
     # ---------------------------------------------------------------- receiving
@@ -358,7 +365,8 @@ class ControllerNode:
         tick, rx_ns, kernel_ns = fb.tick, fb.rx_ns, fb.kernel_ns
         self.last_valid_ns = rx_ns
         self.tick = tick
-        if rx_ns - kernel_ns > self.period_ns:  # waited a period in the queue: behind
+        wall_clock = self.cfg.wall_clock_ticks  # lockstep has no deadlines to miss
+        if wall_clock and rx_ns - kernel_ns > self.period_ns:  # a period in the queue
             self.behind += 1
             self.flags |= frames.Fault.CMD_STALE
         if self.mode is frames.Mode.INIT:
@@ -384,7 +392,7 @@ class ControllerNode:
         compute = now_ns() - rx_ns
         self.drive.command(tick, u_sent)
         tx_ns = now_ns()
-        if tx_ns - rx_ns > self.period_ns:
+        if wall_clock and tx_ns - rx_ns > self.period_ns:
             self.flags |= frames.Fault.DEADLINE_MISS
         tele = self.law.controller.telemetry() if not self.latched else {}
         row = (tick, tick * self.cfg.dt, fb.x, fb.v, xd, vd, xd_nom,

@@ -33,6 +33,7 @@ from controller.bus.options import add_bus_arguments, bus_from_args
 from controller.bus.transport import TransportError
 from controller.runtime.overrides import OverrideError, apply_overrides
 from controller.runtime.process import run_node
+from controller.runtime.timing import LOCKSTEP_WINDOW_S
 from plant_emulator.node import DriveConfig, DriveNode
 from plant_emulator.params import VARIANTS, variant
 
@@ -82,9 +83,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spin-us", type=float,
                    help="poll instead of sleeping this long before each tick (0: sleep; "
                         "friction-hil; default 200)")
-    p.add_argument("--lockstep-timeout", type=float, default=5.0, metavar="S",
+    p.add_argument("--lockstep-timeout", type=float, default=LOCKSTEP_WINDOW_S, metavar="S",
                    help="lockstep: wait this long for a command before counting a miss "
-                        "(cia402: for a SYNC before the SYNC loss fault)")
+                        "(cia402: for a SYNC before the SYNC loss fault, and the quiet "
+                        "time that ends a complete record); default %(default)g s")
     p.add_argument("--start-delay", type=float, metavar="S",
                    help="real time: delay from start to tick 0 (friction-hil; default 0.05)")
     p.add_argument("--node-id", type=int, metavar="ID",

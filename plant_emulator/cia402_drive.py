@@ -53,7 +53,7 @@ from controller.bus.cia402 import State
 from controller.bus.cob import NmtCommand, NmtState
 from controller.bus.frames import Mode
 from controller.bus.pdo import PdoError
-from controller.runtime.timing import now_ns
+from controller.runtime.timing import LOCKSTEP_WINDOW_S, now_ns
 from plant_emulator.canopen_slave import CanopenSlave, Send
 from plant_emulator.cia402_objects import PdoChannel
 from plant_emulator.params import PlantParams
@@ -94,7 +94,7 @@ class Cia402Config:
     plant: PlantParams = field(default_factory=PlantParams)
     mode: RunMode = "realtime"
     duration: float | None = None  # s of record (None: the whole session)
-    lockstep_timeout: float = 5.0  # s without SYNC in lockstep before the SYNC loss fault
+    lockstep_timeout: float = LOCKSTEP_WINDOW_S  # s without SYNC in lockstep: SYNC loss
     idle_exit: float = 30.0  # s without any frame before the node exits
     session_exit: bool = True  # exit when the master ends the session (tests: False)
 

@@ -303,8 +303,13 @@ class Cia402Node:
         if deadline is not None:
             due.append(deadline)
         if self._record_complete() and d.last_sync_ns is not None:
-            due.append(d.last_sync_ns + round(END_QUIET_S * 1e9))
+            due.append(d.last_sync_ns + round(self._quiet_s() * 1e9))
         return min(MAX_WAIT_S, max(0.0, (min(due) - now) / 1e9))
+
+    def _quiet_s(self) -> float:
+        """No SYNC this long after a complete record ends the node (lockstep: the
+        lockstep timeout, since a slow master is not a gone one)."""
+        return self.cfg.lockstep_timeout if self.cfg.mode == "lockstep" else END_QUIET_S
 
     def _record_complete(self) -> bool:
         return self.cap is not None and len(self.rows) >= self.cap
@@ -317,8 +322,8 @@ class Cia402Node:
                 and not d.free_running:
             return "the master ended the session (NMT)"
         if self._record_complete() and d.last_sync_ns is not None and \
-                now - d.last_sync_ns > END_QUIET_S * 1e9:
-            return f"record complete and no SYNC for {END_QUIET_S:g} s"
+                now - d.last_sync_ns > self._quiet_s() * 1e9:
+            return f"record complete and no SYNC for {self._quiet_s():g} s"
         if now - self.last_frame_ns > self.cfg.idle_exit * 1e9:
             return f"no frame for {self.cfg.idle_exit:g} s"
         return ""

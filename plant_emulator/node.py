@@ -44,6 +44,7 @@ from controller.bus.schedule import MAX_LOOP_RATE_HZ
 from controller.runtime.process import Stop, cpu_times
 from controller.runtime.records import RecordStream, write_json
 from controller.runtime.timing import (
+    LOCKSTEP_WINDOW_S,
     ClockMap,
     LatencyStats,
     Schedule,
@@ -73,7 +74,7 @@ class DriveConfig:
     mode: Mode = "realtime"
     cmd_timeout_cycles: int = 10
     spin_us: float = 200.0  # poll (spin) this long before each deadline
-    lockstep_timeout: float = 5.0  # s to wait for a command in lockstep before a miss
+    lockstep_timeout: float = LOCKSTEP_WINDOW_S  # s to wait for a command in lockstep
     start_delay: float = 0.05  # s from start to tick 0 (real time)
 
     def __post_init__(self) -> None:

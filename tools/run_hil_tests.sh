@@ -3,14 +3,19 @@
 #   - natively on vcan0 when this host's kernel has SocketCAN (the suite creates vcan0 as root);
 #   - otherwise twice: the whole suite natively on python-can's udp_multicast confined to
 #     lo in a private network namespace (FRICTION_HIL_TRANSPORT=udp-loopback, 250 Hz), then
-#     the tests marked `vcan` (the ones about the SocketCAN path: real-time timing, lockstep
-#     bit-exactness, the README's demo, CiA 402 with the kernel-timed SYNC) inside the QEMU
-#     guest of tools/vcan_vm.py, which boots with vcan0 up. The guest runs Python about
-#     16-30x slower (TCG, one vCPU) and its vCPU stalls when the host is busy, so its
-#     real-time tests run at FRICTION_HIL_RATE=25 Hz (native default: 250 Hz); running
-#     everything there would take over 15 minutes.
+#     the tests marked `vcan` (the ones about the SocketCAN path: real-time timing on the
+#     kernel's timestamps, lockstep on raw sockets, the broadcast manager's SYNC, the
+#     README's demo and node commands; each file says why its marked tests must run there)
+#     inside the QEMU guest of tools/vcan_vm.py, which boots with vcan0 up. The guest runs
+#     Python about 16-30x slower (TCG) and its vCPUs stall when the host is busy; it
+#     measures its pace against the host's (tests/hil/pace.py) and runs its real-time tests
+#     at 25 Hz, or lower on a slower guest, saying so (tests/hil/conftest.py).
+# Before the guest boots, the project and the virtualenv are byte-compiled here (the
+# environment may set PYTHONDONTWRITEBYTECODE; under TCG compiling is 20x dearer), and
+# the guest's nodes fork from a preloaded server (controller/bench/launcher.py).
 # Extra arguments go to pytest.
-# Environment: PY (python, default .venv/bin/python), HIL_GUEST_TIMEOUT (s, default 900).
+# Environment: PY (python, default .venv/bin/python), HIL_GUEST_TIMEOUT (s, default 1500),
+# HIL_GUEST_SMP (guest vCPUs, default 2: TCG runs one host thread per vCPU).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -24,8 +29,21 @@ fi
 
 echo "run_hil_tests: no SocketCAN on this host: tests/hil natively on udp-loopback" >&2
 FRICTION_HIL_TRANSPORT=udp-loopback "$PY" -m pytest tests/hil -p no:cacheprovider "$@"
-echo "run_hil_tests: and the vcan tests in the vcan0 guest" >&2
-env_args=(-e "FRICTION_HIL_RATE=${FRICTION_HIL_RATE:-25}")
+
+timeout=${HIL_GUEST_TIMEOUT:-1500}
+echo "run_hil_tests: and the vcan tests in the vcan0 guest (expected 8-12 min on a 2-core" \
+     "host, quiet or loaded; the guest is stopped after ${timeout} s)" >&2
+t0=$SECONDS
+"$PY" - <<'EOF'
+import compileall, pathlib, sys, sysconfig
+roots = ["controller", "plant_emulator", "tests", "tools", sysconfig.get_paths()["purelib"]]
+ok = all(compileall.compile_dir(r, quiet=2, workers=0) for r in roots if pathlib.Path(r).is_dir())
+sys.exit(0 if ok else 1)
+EOF
+pace=$("$PY" tests/hil/pace.py)
+echo "run_hil_tests: byte-compiled in $((SECONDS - t0)) s; host pace ${pace} s" >&2
+env_args=(-e "FRICTION_HIL_HOST_PACE_S=$pace")
+[[ -n ${FRICTION_HIL_RATE:-} ]] && env_args+=(-e "FRICTION_HIL_RATE=$FRICTION_HIL_RATE")
 [[ -n ${FRICTION_HIL_RT_PRIORITY:-} ]] && env_args+=(-e "FRICTION_HIL_RT_PRIORITY=$FRICTION_HIL_RT_PRIORITY")
-exec "$PY" tools/vcan_vm.py --timeout "${HIL_GUEST_TIMEOUT:-900}" "${env_args[@]}" -- \
+exec "$PY" tools/vcan_vm.py --timeout "$timeout" --smp "${HIL_GUEST_SMP:-2}" "${env_args[@]}" -- \
     "$PY" -m pytest tests/hil -m vcan -p no:cacheprovider "$@"

@@ -536,6 +536,7 @@ def run_in_guest(
     timeout: float = 600.0,
     *,
     mem_mb: int = 1024,
+    smp: int = 1,
     env: Mapping[str, str] | None = None,
     verbose: bool = False,
     stdout: IO[bytes] | IO[str] | None = None,
@@ -592,8 +593,9 @@ def run_in_guest(
                 f"virtio-9p-pci,fsdev={tag},mount_tag={tag}",
             ]
         argv = [
-            qemu, "-nodefaults", "-no-user-config", "-machine", "q35", "-accel", "tcg",
-            "-cpu", "max", "-smp", "1", "-m", str(mem_mb), "-display", "none",
+            qemu, "-nodefaults", "-no-user-config", "-machine", "q35",
+            "-accel", "tcg" + (",thread=multi" if smp > 1 else ""),
+            "-cpu", "max", "-smp", str(smp), "-m", str(mem_mb), "-display", "none",
             "-nic", "none", "-no-reboot", "-kernel", str(kit / meta["kernel"]),
             "-initrd", str(initrd), "-append", KERNEL_ARGS + ("" if verbose else KERNEL_QUIET),
             *chardevs, *shares,
@@ -644,6 +646,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--workdir", type=Path, default=Path.cwd(), help="shared rw, cwd")
     parser.add_argument("--timeout", type=float, default=600.0, help="seconds, boot included")
     parser.add_argument("--mem", type=int, default=1024, help="guest memory in MB")
+    parser.add_argument("--smp", type=int, default=1,
+                        help="guest vCPUs (more than 1: TCG runs one host thread per vCPU)")
     parser.add_argument("--prepare-only", action="store_true", help="build the kit and exit")
     parser.add_argument("--verbose", action="store_true", help="show the guest's console")
     parser.add_argument("-e", "--env", action="append", default=[], metavar="NAME=VALUE")
@@ -661,8 +665,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if not cmd:
             parser.error("no command given (use -- CMD [ARGS...])")
-        return run_in_guest(cmd, args.workdir, args.timeout, mem_mb=args.mem, env=extra,
-                            verbose=args.verbose, kit=kit)  # fmt: skip
+        if args.smp < 1:
+            parser.error("--smp must be >= 1")
+        return run_in_guest(cmd, args.workdir, args.timeout, mem_mb=args.mem, smp=args.smp,
+                            env=extra, verbose=args.verbose, kit=kit)
     except GuestTimeout as exc:
         print(f"vcan_vm: error: {exc}", file=sys.stderr)
         return EXIT_TIMEOUT

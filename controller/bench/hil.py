@@ -50,6 +50,7 @@ from controller.bench.closed_loop import (
 )
 from controller.bench.fault_injector import CIA402_FAULTS
 from controller.bench.frame_logger import LoggerSummary
+from controller.bench.launcher import Launched, launch, module_of, preload_seconds, warm
 from controller.bench.scenario import Scenario, run_summary
 from controller.bench.stall_sentinel import (
     MAX_CPUS,
@@ -96,7 +97,7 @@ from controller.runtime.records import (
     write_csv,
     write_json,
 )
-from controller.runtime.timing import latency_stats
+from controller.runtime.timing import LOCKSTEP_WINDOW_S, latency_stats
 from plant_emulator.node import DriveSummary
 from plant_emulator.stepper import Plant
 
@@ -104,6 +105,8 @@ HilMode = Literal["realtime", "lockstep"]
 DriveProfile = Literal["friction-hil", "cia402"]
 LOG_FILE = "frames.blf"
 LOGGER_GRACE_S = 30.0  # the frame logger's time to drain and close its file after SIGTERM
+STARTUP_S = 120.0  # a node's time to get ready, at the least (`Session.startup_budget`)
+STARTUP_PACE = 10.0  # ... and at least this many times the slowest start-up seen so far
 INJECTED_FILE = "injected.csv"
 
 
@@ -127,7 +130,7 @@ class Child:
     """One node process: its log file and ready marker."""
 
     name: str
-    proc: subprocess.Popen[bytes]
+    proc: subprocess.Popen[bytes] | Launched
     log: Path
     ready: Path
     finishes: bool = False  # may end by itself (exit code 0) before the run does
@@ -138,8 +141,10 @@ class Child:
         except OSError:
             return ""
 
-    def wait_ready(self, timeout: float) -> None:
-        end = time.monotonic() + timeout
+    def wait_ready(self, timeout: float) -> float:
+        """Wait for the ready marker; the seconds it took."""
+        start = time.monotonic()
+        end = start + timeout
         while not self.ready.exists():
             if self.proc.poll() is not None:
                 raise HilStartError(f"{self.name} exited with {self.proc.returncode} before "
@@ -148,6 +153,7 @@ class Child:
                 raise HilStartError(f"{self.name} not ready after {timeout:g} s:\n"
                                     f"{self.log_tail()}")
             time.sleep(0.01)
+        return time.monotonic() - start
 
     def stop(self, grace: float = 5.0) -> int:
         """SIGTERM, wait `grace` s, then SIGABRT (the node's faulthandler writes every
@@ -177,25 +183,43 @@ class Session:
 
     ``with Session(out) as s: s.spawn("controller", [...]); ...``. The calling process
     may join the bus itself (`open_bus`), e.g. a test's fault injector.
+
+    Start-up is paced by the machine: every node gets `startup_budget` s to be ready, at
+    least `startup_timeout` and at least `STARTUP_PACE` times the slowest start-up seen
+    (the fork server's preload, `launcher.warm`, or a node's), so a slow machine (an
+    emulated guest) waits longer instead of failing, and a node that hangs is still
+    found.
     """
 
     def __init__(self, out: Path, transport: TransportKind = "auto", channel: str = "vcan0",
-                 log_frames: bool = True, startup_timeout: float = 120.0,
-                 logger_grace: float = LOGGER_GRACE_S) -> None:
+                 log_frames: bool = True, startup_timeout: float = STARTUP_S,
+                 logger_grace: float = LOGGER_GRACE_S, fork: bool = True) -> None:
         self.out = Path(out)
         self.transport, self.channel = transport, channel
         self.log_frames = log_frames
         self.startup_timeout = startup_timeout
         self.logger_grace = logger_grace
+        self.fork = fork
         self.children: list[Child] = []
         self.setup: BusSetup | None = None
         self.config: Path = self.out / "bus.conf"
         self.logger: Child | None = None
         self.logger_rc: int | None = None  # the frame logger's exit code, once stopped
+        self.slowest_ready_s = 0.0
+
+    def startup_budget(self) -> float:
+        """Seconds a node may take to be ready (see the class docstring)."""
+        slowest = max(self.slowest_ready_s, preload_seconds() if self.fork else 0.0)
+        return max(self.startup_timeout, STARTUP_PACE * slowest)
 
     def __enter__(self) -> Session:
         self.out.mkdir(parents=True, exist_ok=True)
         self.setup = select_transport(self.transport, self.channel)
+        if self.fork:
+            try:
+                warm()  # the server's preload paces the start-up budget
+            except RuntimeError as exc:
+                raise HilStartError(str(exc)) from None
         write_bus_config(self.config, self.setup.settings)
         try:
             if self.log_frames:
@@ -229,19 +253,26 @@ class Session:
 
     def spawn(self, name: str, args: Sequence[str], wait_ready: bool = True,
               bus: bool = True, finishes: bool = False) -> Child:
-        """Start ``python ARGS [--bus-config bus.conf] --ready FILE`` with output to NAME.log."""
+        """Start ``python ARGS [--bus-config bus.conf] --ready FILE`` with output to NAME.log
+        (``-m MODULE`` commands forked from the preloaded server, `launcher`, unless the
+        session was made with ``fork=False``)."""
         ready = self.out / f".{name}.ready"
         ready.unlink(missing_ok=True)
         log = self.out / f"{name}.log"
-        argv = [sys.executable, *args, *(self.bus_args() if bus else []), "--ready", str(ready)]
-        with open(log, "wb") as fh:
-            proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=fh,
-                                    stderr=subprocess.STDOUT, env=child_env(),
-                                    preexec_fn=_preexec)
+        argv = [*args, *(self.bus_args() if bus else []), "--ready", str(ready)]
+        proc: subprocess.Popen[bytes] | Launched
+        if self.fork and module_of(argv) is not None:
+            proc = launch(argv, log, child_env())
+        else:
+            with open(log, "wb") as fh:
+                proc = subprocess.Popen([sys.executable, *argv], stdin=subprocess.DEVNULL,
+                                        stdout=fh, stderr=subprocess.STDOUT, env=child_env(),
+                                        preexec_fn=_preexec)
         child = Child(name, proc, log, ready, finishes)
         self.children.append(child)
         if wait_ready:
-            child.wait_ready(self.startup_timeout)
+            took = child.wait_ready(self.startup_budget())
+            self.slowest_ready_s = max(self.slowest_ready_s, took)
         return child
 
     def close(self) -> None:
@@ -284,6 +315,8 @@ class HilConfig:
     inject_rate: float = 20.0  # injections per second
     overruns: tuple[tuple[int, int], ...] = ()  # (tick, us): controller busy-waits (tests)
     sentinel: bool = False  # real time: stall sentinels attribute misses (root; they cost)
+    startup_timeout: float = STARTUP_S  # s for a node to be ready (at least; `Session`)
+    lockstep_timeout: float = LOCKSTEP_WINDOW_S  # lockstep: every node's wall-clock window
     drive: DriveProfile = "friction-hil"  # the profile both nodes speak
     node_id: int = 5  # cia402: the emulated drive's node id
 
@@ -315,6 +348,10 @@ class HilConfig:
                              f"got {self.spin_us!r}")
         if self.timeout is not None and not (math.isfinite(self.timeout) and self.timeout > 0):
             raise ValueError(f"--timeout must be a finite number > 0 s, got {self.timeout!r}")
+        for name in ("startup_timeout", "lockstep_timeout"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0 < value <= 3600):
+                raise ValueError(f"{name} must be in (0, 3600] s, got {value!r}")
 
     @property
     def scaling(self) -> AxisScaling:
@@ -356,14 +393,22 @@ def control_args(s: Scenario) -> list[str]:
     return args + override_args(s, "controller")
 
 
-def controller_args(cfg: HilConfig) -> list[str]:
+def idle_exit_s(cfg: HilConfig, startup_s: float) -> float:
+    """A node's idle exit in the harness: its peer's start-up (`startup_s`, what the
+    session allows a node to get ready) and then a lockstep window of silence. Only a
+    failsafe: the harness supervises every child and ends the run itself."""
+    return startup_s + cfg.lockstep_timeout
+
+
+def controller_args(cfg: HilConfig, startup_s: float | None = None) -> list[str]:
     s = cfg.scenario
     lim = cfg.limits
+    idle = idle_exit_s(cfg, cfg.startup_timeout if startup_s is None else startup_s)
     args = ["-m", "controller", "run", *control_args(s), "--stale-cycles",
             str(cfg.stale_cycles), "--force-limit", repr(lim.force), "--x-min", repr(lim.x_min),
-            "--x-max", repr(lim.x_max), "--v-max", repr(lim.v_max), "--idle-exit", "30"]
-    if cfg.mode == "lockstep":  # no wall-clock period: stale only after a long silence
-        args += ["--lockstep", "--stale-timeout", "10"]
+            "--x-max", repr(lim.x_max), "--v-max", repr(lim.v_max), "--idle-exit", repr(idle)]
+    if cfg.mode == "lockstep":  # no wall-clock period: windows only for a peer that is gone
+        args += ["--lockstep", "--lockstep-timeout", repr(cfg.lockstep_timeout)]
     if cfg.drive == "cia402":
         args += ["--drive", "cia402", "--node-id", str(cfg.node_id)]
     for tick, us in cfg.overruns:
@@ -371,16 +416,18 @@ def controller_args(cfg: HilConfig) -> list[str]:
     return args
 
 
-def drive_args(cfg: HilConfig) -> list[str]:
+def drive_args(cfg: HilConfig, startup_s: float | None = None) -> list[str]:
     s = cfg.scenario
+    window = ["--lockstep-timeout", repr(cfg.lockstep_timeout)]
     if cfg.drive == "cia402":  # SYNC paces it; the master sets its period (0x60C2)
+        idle = idle_exit_s(cfg, cfg.startup_timeout if startup_s is None else startup_s)
         return ["-m", "plant_emulator", "--drive", "cia402", "--node-id", str(cfg.node_id),
                 "--mode", cfg.mode, "--duration", repr(s.duration), "--variant", s.variant,
-                *override_args(s, "plant")]
+                "--idle-exit", repr(idle), *window, *override_args(s, "plant")]
     args = ["-m", "plant_emulator", "--mode", cfg.mode, "--rate", repr(s.rate_hz),
             "--duration", repr(s.duration), "--variant", s.variant,
             "--cmd-timeout-cycles", str(cfg.cmd_timeout_cycles), "--spin-us", repr(cfg.spin),
-            "--start-delay", repr(cfg.start_delay)]
+            "--start-delay", repr(cfg.start_delay), *window]
     return args + override_args(s, "plant")
 
 
@@ -575,7 +622,8 @@ def _run_nodes(cfg: HilConfig, out: Path, notice: Callable[[str], object],
                progress: Callable[[float], None] | None
                ) -> tuple[BusSetup, tuple[list[int], str], dict[str, int]]:
     n_cpu = os.cpu_count() or 1
-    with Session(out, cfg.transport, cfg.channel, cfg.log_frames) as sess:
+    with Session(out, cfg.transport, cfg.channel, cfg.log_frames,
+                 cfg.startup_timeout) as sess:
         assert sess.setup is not None
         if sess.setup.notice:
             notice(f"friction-hil hil: {sess.setup.notice}")
@@ -593,9 +641,10 @@ def _run_nodes(cfg: HilConfig, out: Path, notice: Callable[[str], object],
                                           "--threshold-us", repr(sentinel.threshold_ns / 1e3),
                                           "--out", str(gaps), "--summary", str(summary)],
                        bus=False)
-        drive_cmd = [*drive_args(cfg), *pin_d, "--log", str(out / "drive.csv"), "--summary",
+        budget = sess.startup_budget()
+        drive_cmd = [*drive_args(cfg, budget), *pin_d, "--log", str(out / "drive.csv"), "--summary",
                      str(out / "drive.json")]
-        ctrl_cmd = [*controller_args(cfg), *pin_c, "--log", str(out / "controller.csv"),
+        ctrl_cmd = [*controller_args(cfg, budget), *pin_c, "--log", str(out / "controller.csv"),
                     "--summary", str(out / "controller.json")]
         if cfg.drive == "cia402":  # the drive (slave) is up before the master resets it
             drive = sess.spawn("drive", drive_cmd)

@@ -25,6 +25,7 @@ from controller.cli.errors import EXIT_CODES_HELP, EXIT_USAGE, PROG, CliError
 from controller.drives.base import DriveError
 from controller.node import ControllerNode, Limits, NodeConfig, parse_overrun
 from controller.runtime.process import run_node
+from controller.runtime.timing import LOCKSTEP_WINDOW_S
 
 PROFILES = ("friction-hil", "cia402")
 log = logging.getLogger("controller")
@@ -76,10 +77,14 @@ def add_run_arguments(run: argparse.ArgumentParser) -> None:
                    help="latch a fault after this many periods without valid feedback "
                         "(stopped or invalid; 1..127, default 10)")
     s.add_argument("--stale-timeout", type=float, default=None, metavar="S",
-                   help="stale after S wall seconds instead (lockstep)")
+                   help="stale after S wall seconds instead of --stale-cycles")
     s.add_argument("--lockstep", action="store_true",
                    help="the drive waits for every answer (friction-hil: no wall-clock "
                         "tick rate; cia402: the master sends each SYNC after its command)")
+    s.add_argument("--lockstep-timeout", type=float, default=LOCKSTEP_WINDOW_S, metavar="S",
+                   help="lockstep: every wall-clock supervision window (stale feedback, "
+                        "the drive's heartbeat and set-up steps, cia402) is this long, so "
+                        "a slow machine never trips one (default %(default)g s)")
     s.add_argument("--force-limit", type=float, metavar="NEWTON",
                    help=f"latch a fault when |u| exceeds this [N] (default {Limits.force:g}; "
                         "the law saturates at controller.force_limit, 1 kN: the lower "
@@ -154,7 +159,8 @@ def _cia402_settings(a: argparse.Namespace) -> Any:
         ms(a.drive_heartbeat_timeout, "drive_heartbeat_timeout"),
         ms(a.master_heartbeat, "master_heartbeat"),
         ms(a.master_heartbeat_timeout, "master_heartbeat_timeout"),
-        a.rpdo_timeout_cycles, fault_reset=bool(a.fault_reset), lockstep=a.lockstep)
+        a.rpdo_timeout_cycles, fault_reset=bool(a.fault_reset), lockstep=a.lockstep,
+        lockstep_timeout_s=a.lockstep_timeout)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -171,7 +177,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         cfg = NodeConfig(spec, round(duration * spec.rate_hz) if duration is not None
                          else None, a.stale_cycles, a.stale_timeout, limits, a.idle_exit,
                          dict(parse_overrun(o) for o in a.overrun),
-                         wall_clock_ticks=not a.lockstep)
+                         wall_clock_ticks=not a.lockstep, lockstep_timeout=a.lockstep_timeout)
         period_ns = round(1e9 * cfg.dt)
         drive_factory = None
         if a.drive == "cia402":

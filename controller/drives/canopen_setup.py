@@ -18,10 +18,12 @@ from controller.bus import cia402, cob, eds
 from controller.bus.cia402 import AxisScaling
 from controller.bus.pdo import PdoCodec
 from controller.drives.base import DriveError
+from controller.runtime.timing import LOCKSTEP_WINDOW_S
 
 log = logging.getLogger("controller")
 #: CiA 402 0x6007 abort connection option code: 1 = fault signal (the fault reaction).
 ABORT_CONNECTION, ABORT_FAULT = 0x6007, 1
+MAX_HEARTBEAT_MS = 65535  # CiA 301 heartbeat times are 16-bit milliseconds
 
 
 @dataclass(frozen=True)
@@ -37,7 +39,9 @@ class Cia402Settings:
     `master_heartbeat_timeout_ms` (its 0x1016). fault_reset: reset a drive found in FAULT
     (else the run refuses to start). lockstep: the master sends each SYNC after its
     command (deterministic); else SYNC is periodic, timed by the interface (SocketCAN:
-    the kernel's broadcast manager).
+    the kernel's broadcast manager). In lockstep every wall-clock window of the session
+    (both heartbeat timeouts, boot-up, set-up and state-machine steps, SDO answers, the
+    shutdown) is at least `lockstep_timeout_s` (`window`): a slow machine is not a fault.
     """
 
     node_id: int
@@ -54,6 +58,7 @@ class Cia402Settings:
     lockstep: bool = False
     boot_timeout_s: float = 5.0
     step_timeout_s: float = 1.0  # per state-machine step and for 0x6061 to confirm
+    lockstep_timeout_s: float = LOCKSTEP_WINDOW_S
 
     def __post_init__(self) -> None:
         cob.check_node_id(self.node_id)
@@ -63,7 +68,7 @@ class Cia402Settings:
         for name in ("drive_heartbeat_ms", "drive_heartbeat_timeout_ms",
                      "master_heartbeat_ms", "master_heartbeat_timeout_ms"):
             value = getattr(self, name)
-            if not (isinstance(value, int) and 1 <= value <= 65535):
+            if not (isinstance(value, int) and 1 <= value <= MAX_HEARTBEAT_MS):
                 raise ValueError(f"{name} must be an integer in 1..65535 ms, got {value!r}")
         if self.drive_heartbeat_timeout_ms <= self.drive_heartbeat_ms or \
                 self.master_heartbeat_timeout_ms <= self.master_heartbeat_ms:
@@ -75,6 +80,27 @@ class Cia402Settings:
             value = getattr(self, name)
             if not (math.isfinite(value) and 0 < value <= 60):
                 raise ValueError(f"{name} must be in (0, 60] s, got {value!r}")
+        if not (math.isfinite(self.lockstep_timeout_s) and
+                0 < self.lockstep_timeout_s <= MAX_HEARTBEAT_MS / 1e3):
+            raise ValueError(f"lockstep timeout must be in (0, {MAX_HEARTBEAT_MS / 1e3:g}] s "
+                             f"(the 16-bit heartbeat consumer time), got "
+                             f"{self.lockstep_timeout_s!r}")
+
+    def window(self, seconds: float) -> float:
+        """A wall-clock supervision window: as set in real time, at least the lockstep
+        timeout in lockstep."""
+        return max(seconds, self.lockstep_timeout_s) if self.lockstep else seconds
+
+    @property
+    def drive_heartbeat_window_ms(self) -> int:
+        """How long the master waits for the drive's heartbeat."""
+        return round(self.window(self.drive_heartbeat_timeout_ms / 1e3) * 1e3)
+
+    @property
+    def master_heartbeat_window_ms(self) -> int:
+        """The consumer time written to the drive's 0x1016."""
+        return min(MAX_HEARTBEAT_MS,
+                   round(self.window(self.master_heartbeat_timeout_ms / 1e3) * 1e3))
 
     def object_dictionary(self) -> Any:
         """The drive's object dictionary from its EDS (ValueError if it cannot be read)."""
@@ -161,6 +187,7 @@ def configure(network: Any, node: Any, s: Cia402Settings, dt: float,
     drive found in FAULT is reset only with `fault_reset`)."""
 
     od = node.object_dictionary
+    node.sdo.RESPONSE_TIMEOUT = s.window(node.sdo.RESPONSE_TIMEOUT)  # canopen's 0.3 s
     log.info("controller: CANopen: NMT reset communication of node %d", s.node_id)
     booted = threading.Event()
 
@@ -173,8 +200,9 @@ def configure(network: Any, node: Any, s: Cia402Settings, dt: float,
     network.subscribe(cob.heartbeat_id(s.node_id), on_heartbeat)
     try:
         node.nmt.send_command(int(cob.NmtCommand.RESET_COMMUNICATION))
-        if not booted.wait(s.boot_timeout_s):
-            raise DriveError(f"no boot-up from node {s.node_id} within {s.boot_timeout_s:g} "
+        if not booted.wait(s.window(s.boot_timeout_s)):
+            raise DriveError(f"no boot-up from node {s.node_id} within "
+                             f"{s.window(s.boot_timeout_s):g} "
                              "s after NMT reset communication: is the drive powered and on "
                              "this bus, and are its node id and bitrate right?")
     finally:
@@ -214,7 +242,7 @@ def configure(network: Any, node: Any, s: Cia402Settings, dt: float,
     _write(node, eds.MAX_TORQUE, scaling.max_torque_permille,
            what="max torque [per mille of rated]")
     _write(node, eds.HEARTBEAT_PRODUCER, s.drive_heartbeat_ms, what="producer heartbeat [ms]")
-    _write(node, eds.HEARTBEAT_CONSUMER, s.master_id << 16 | s.master_heartbeat_timeout_ms, 1,
+    _write(node, eds.HEARTBEAT_CONSUMER, s.master_id << 16 | s.master_heartbeat_window_ms, 1,
            "consumer heartbeat time (master id << 16 | ms)")
     if _has(od, ABORT_CONNECTION):  # what the drive does when the master's heartbeat stops
         _write(node, ABORT_CONNECTION, ABORT_FAULT, what="abort connection option (fault)")
@@ -223,12 +251,13 @@ def configure(network: Any, node: Any, s: Cia402Settings, dt: float,
                what="RPDO timeout [SYNC periods]")
     codecs = _map_pdos(node, od)
     _write(node, eds.MODES, cia402.MODE_CST, what="modes of operation (CST)")
-    end = time.monotonic() + s.step_timeout_s
+    end = time.monotonic() + s.window(s.step_timeout_s)
     shown = _read(node, eds.MODES_DISPLAY, what="modes of operation display")
     while shown != cia402.MODE_CST:
         if time.monotonic() > end:
             raise DriveError(f"0x6061 modes of operation display reads {shown} "
-                             f"{s.step_timeout_s:g} s after 0x6060 = {cia402.MODE_CST} (CST)")
+                             f"{s.window(s.step_timeout_s):g} s after 0x6060 = "
+                             f"{cia402.MODE_CST} (CST)")
         time.sleep(0.01)
         shown = _read(node, eds.MODES_DISPLAY, what="modes of operation display")
     statusword = _read(node, eds.STATUSWORD, what="statusword")

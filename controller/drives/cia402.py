@@ -214,14 +214,14 @@ class Cia402Drive:
     def next_timer_ns(self, now: int, node: NodeState) -> int | None:
         if self.last_heartbeat_ns is None or self.session_over:
             return None
-        return self.last_heartbeat_ns + self.s.drive_heartbeat_timeout_ms * 1_000_000
+        return self.last_heartbeat_ns + self.s.drive_heartbeat_window_ms * 1_000_000
 
     def on_timer(self, now: int, node: NodeState) -> None:
         if (self.last_heartbeat_ns is not None and not self.session_over
-                and now - self.last_heartbeat_ns > self.s.drive_heartbeat_timeout_ms * 1e6):
+                and now - self.last_heartbeat_ns > self.s.drive_heartbeat_window_ms * 1e6):
             self._peer(f"no heartbeat from the drive for "
                        f"{(now - self.last_heartbeat_ns) / 1e6:.0f} ms (timeout "
-                       f"{self.s.drive_heartbeat_timeout_ms} ms)")
+                       f"{self.s.drive_heartbeat_window_ms} ms)")
             self.last_heartbeat_ns = None  # reported once
         if self.shutdown_pending:
             self._shutdown("the controller latched a fault")
@@ -396,7 +396,8 @@ class Cia402Drive:
         a complete cycle reports OPERATION ENABLED: its sample is tick 0."""
         last_state, since = self.state, time.monotonic()
         sent_for = -1
-        deadline_boot = time.monotonic() + max(1.0, 50 * self.dt)
+        step_s = self.s.window(self.s.step_timeout_s)
+        deadline_boot = time.monotonic() + self.s.window(max(1.0, 50 * self.dt))
         while True:
             msg = self.bus.recv(0.05)
             now = time.monotonic()
@@ -413,10 +414,9 @@ class Cia402Drive:
                     raise DriveError("no SYNC seen on the bus: the master must receive its "
                                      "own SYNC (SocketCAN does; on other interfaces set "
                                      "receive_own_messages = True in the bus config)")
-                if c is not None and c.statusword is None and now - since > \
-                        self.s.step_timeout_s:
+                if c is not None and c.statusword is None and now - since > step_s:
                     raise DriveError(f"no TPDO from node {self.node_id} for "
-                                     f"{self.s.step_timeout_s:g} s after NMT start")
+                                     f"{step_s:g} s after NMT start")
                 continue
             if c.sync == sent_for:
                 continue  # answered this cycle already
@@ -431,7 +431,7 @@ class Cia402Drive:
                               self.scaling.metres(c.velocity), rx, c.kernel_ns or rx)
             if state is not last_state:
                 last_state, since = state, now
-            elif now - since > self.s.step_timeout_s:
+            elif now - since > step_s:
                 raise DriveError(self._refusal(state, c.statusword))
             cmd = cia402.walk_command(state) if state is not None else None
             if state in (State.FAULT, State.FAULT_REACTION_ACTIVE) and not self.s.fault_reset:
@@ -449,7 +449,8 @@ class Cia402Drive:
     def _refusal(self, state: State | None, word: int | None) -> str:
         cmd = cia402.command_of(self.controlword)
         return (f"the drive stayed in {state.label if state else 'no state'} for "
-                f"{self.s.step_timeout_s:g} s after controlword 0x{self.controlword:04X} "
+                f"{self.s.window(self.s.step_timeout_s):g} s after controlword "
+                f"0x{self.controlword:04X} "
                 f"({cmd.name if cmd else 'no command'}): statusword 0x{word or 0:04X}"
                 + (f"; EMCY {self.emcy[-1][1]:04X} ({self.emcy[-1][2]})" if self.emcy else ""))
 
@@ -464,7 +465,7 @@ class Cia402Drive:
         log.warning("controller: %s: zero torque, disable operation, NMT pre-operational",
                     why)
         self._send_rpdo(cia402.DISABLE_OPERATION.word, 0)
-        wait = max(SHUTDOWN_WAIT_PERIODS * self.dt, 0.05)
+        wait = self.s.window(max(SHUTDOWN_WAIT_PERIODS * self.dt, 0.05))
         if self.s.lockstep:  # the TPDOs of the SYNC already sent first, then one more SYNC
             self._receive_until(lambda: self.cycle is None or self.cycle.velocity is not None,
                                 wait)

@@ -23,6 +23,13 @@ from dataclasses import dataclass
 
 now_ns = time.perf_counter_ns
 
+#: Lockstep has no deadlines: a node waits for its peer however slow the machine is. Every
+#: wall-clock supervision window (stale feedback, heartbeats, set-up steps, the wait for a
+#: command or a SYNC, idle exits) is at least this long in lockstep, so only a peer that
+#: is gone trips it, never a slow one. 60 s: inside CiA 301's 16-bit heartbeat consumer
+#: time (65.535 s); a harness that knows its machine may pass a longer or shorter one.
+LOCKSTEP_WINDOW_S = 60.0
+
 @dataclass(frozen=True)
 class Schedule:
     """Absolute tick schedule: tick k is due at ``t0_ns + k * period_ns``."""

@@ -14,11 +14,20 @@ Rates: ``FRICTION_HIL_RATE`` [Hz]; default 250 natively and 25 in the guest, whe
 Python runs about 16-30x slower under TCG on one vCPU and the vCPU itself stalls for up
 to ~30 ms when the host is busy (measured: 100 Hz gives 3-13 % late cycles there).
 1 kHz figures come from benchmarks/bench_hil.py (native).
+
+The guest measures its pace (`pace.seconds`, against the host's figure that
+tools/run_hil_tests.sh passes in ``FRICTION_HIL_HOST_PACE_S``): a guest slower than
+`GUEST_SLOWDOWN_REF` times the host runs the real-time tests at a proportionally lower
+rate (every window in cycles widens with it) and says so at the start and the end of its
+output, rather than failing on a slow machine. Lockstep runs need no scaling: their
+outcome does not depend on speed. In the guest each test's outcome and time is printed
+as it ends (the run's progress).
 """
 
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +36,60 @@ import pytest
 from controller.bus.transport import BusSetup, TransportError, select_transport
 
 IN_GUEST = Path("/run/vcan-vm").is_dir()
+GUEST_RATE_HZ = 25.0
+GUEST_SLOWDOWN_REF = 30.0  # the slowest guest measured to hold GUEST_RATE_HZ (16-30x)
+#: Rates a slower guest steps down to (their periods are whole milliseconds: CiA 402's
+#: interpolation period and the heartbeats stay exact).
+GUEST_RATES_HZ = (25.0, 20.0, 12.5, 10.0, 8.0, 5.0)
+
+
+@dataclass(frozen=True)
+class GuestPace:
+    """How much slower the guest runs Python than the host, and the rate it implies."""
+
+    host_s: float | None
+    guest_s: float
+
+    @property
+    def slowdown(self) -> float | None:
+        return self.guest_s / self.host_s if self.host_s else None
+
+    @property
+    def rate_hz(self) -> float:
+        slow = self.slowdown
+        if slow is None or slow <= GUEST_SLOWDOWN_REF:
+            return GUEST_RATE_HZ
+        want = GUEST_RATE_HZ * GUEST_SLOWDOWN_REF / slow
+        return next((r for r in GUEST_RATES_HZ if r <= want), GUEST_RATES_HZ[-1])
+
+    def describe(self, rate_hz: float, forced: bool) -> str:
+        slow = self.slowdown
+        if slow is None:
+            head = (f"vcan0 guest: pace {self.guest_s:.3f} s (no host figure in "
+                    "FRICTION_HIL_HOST_PACE_S to compare)")
+        else:
+            head = (f"vcan0 guest: Python runs {slow:.1f}x slower than on the host (pace "
+                    f"{self.guest_s:.3f} s vs {self.host_s:.3f} s)")
+        if forced:
+            return f"{head}; real-time tests at {rate_hz:g} Hz (FRICTION_HIL_RATE)"
+        if rate_hz < GUEST_RATE_HZ:
+            return (f"{head}: slower than {GUEST_SLOWDOWN_REF:g}x, so the real-time tests "
+                    f"run at {rate_hz:g} Hz instead of {GUEST_RATE_HZ:g} Hz (their cycle "
+                    "windows widen with the period)")
+        return f"{head}; real-time tests at {rate_hz:g} Hz"
+
+
+def _guest_pace() -> GuestPace | None:
+    if not IN_GUEST:
+        return None
+    from pace import seconds
+
+    host = os.environ.get("FRICTION_HIL_HOST_PACE_S")
+    return GuestPace(float(host) if host else None, seconds(tries=2))
+
+
+PACE = _guest_pace()
+_START = time.monotonic()
 
 
 @dataclass(frozen=True)
@@ -55,8 +118,11 @@ def hil_env() -> HilEnv:
         pytest.fail(f"tests/hil need a CAN bus: {exc}. Run tools/run_hil_tests.sh (it uses "
                     "a QEMU guest with vcan0 when this kernel has no SocketCAN), or set "
                     "FRICTION_HIL_TRANSPORT=udp-loopback.", pytrace=False)
-    default_rate = 25.0 if IN_GUEST else 250.0
-    rate = float(os.environ.get("FRICTION_HIL_RATE", default_rate))
+    forced = os.environ.get("FRICTION_HIL_RATE")
+    default_rate = PACE.rate_hz if PACE is not None else 250.0
+    rate = float(forced) if forced else default_rate
+    if PACE is not None:
+        _NOTES.append(PACE.describe(rate, bool(forced)))
     rt = int(os.environ.get("FRICTION_HIL_RT_PRIORITY", 10 if os.geteuid() == 0 else 0))
     return HilEnv(setup, rate, "guest" if IN_GUEST else "native", rt)
 
@@ -67,10 +133,29 @@ def transport(hil_env: HilEnv) -> str:
     return hil_env.setup.kind
 
 
+_NOTES: list[str] = []
+
+
+def pytest_report_header(config: pytest.Config) -> list[str]:
+    if PACE is None:
+        return []
+    forced = os.environ.get("FRICTION_HIL_RATE")
+    return [PACE.describe(float(forced) if forced else PACE.rate_hz, bool(forced))]
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    """In the guest: one line per finished test (its outcome, time, the run's elapsed
+    time), so a slow run shows where it is."""
+    if not IN_GUEST or (report.when != "call" and not report.failed):
+        return
+    print(f"\n[guest {time.monotonic() - _START:6.0f} s] {report.nodeid} "
+          f"{report.when} {report.outcome} in {report.duration:.1f} s", flush=True)
+
+
 def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
     from hil_helpers import REPORT
 
-    if REPORT:
+    if REPORT or _NOTES:
         terminalreporter.section("HIL figures")
-        for line in REPORT:
+        for line in [*_NOTES[:1], *REPORT]:
             terminalreporter.write_line(line)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import threading
@@ -48,8 +49,22 @@ def differing_columns(hil: Trace, offline: Trace) -> dict[str, str]:
     return bad
 
 
+def _open_files(entry: Path) -> str:
+    """The targets of a process' open file descriptors, one per line."""
+    names = []
+    try:
+        for fd in (entry / "fd").iterdir():
+            with contextlib.suppress(OSError):
+                names.append(os.readlink(fd))
+    except OSError:
+        pass
+    return "\n".join(names)
+
+
 def alive_pids_mentioning(text: str) -> list[int]:
-    """PIDs of live processes whose command line contains `text` (orphan check)."""
+    """PIDs of live processes whose command line or open files mention `text` (orphan
+    check; a node forked from the harness' preloaded server has the server's command line,
+    but its log and record files open)."""
     out = []
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit() or int(entry.name) == os.getpid():
@@ -60,7 +75,7 @@ def alive_pids_mentioning(text: str) -> list[int]:
                           if line.startswith("State:")), "")
         except OSError:
             continue
-        if text in cmd and "zombie" not in state:
+        if "zombie" not in state and (text in cmd or text in _open_files(entry)):
             out.append(int(entry.name))
     return out
 

@@ -14,7 +14,6 @@ import time
 from pathlib import Path
 
 import canopen
-import pytest
 from hil_helpers import REPORT, read_log
 
 from controller.bench.hil import Session, read_record
@@ -23,7 +22,7 @@ from controller.bus.cia402 import State, state_of
 from plant_emulator.cia402_drive import RECORD_COLUMNS
 from tests.readme_commands import argv, readme_commands
 
-pytestmark = pytest.mark.vcan  # CI also runs these in the vcan0 guest
+# Native only: interop with the canopen library's master is the same over any bus.
 
 NID, MASTER = 5, 0x7F
 CST = "CYCLIC SYNCHRONOUS TORQUE"

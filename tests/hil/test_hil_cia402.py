@@ -41,7 +41,10 @@ from controller.drives.canopen_setup import Cia402Settings
 from controller.drives.cia402 import Cia402Drive
 from controller.node import Limits
 
-pytestmark = pytest.mark.vcan  # CI also runs these in the vcan0 guest
+# In the vcan0 guest too (marked vcan): what SocketCAN does its own way: SYNC and heartbeat
+# from the kernel's broadcast manager (real time; the SYNC stopped and restarted; a killed
+# master's periodic frames ending with its socket) and lockstep on raw sockets. The other
+# fault classes are the drive's logic over any bus: native only.
 
 NODE = 5
 WIDE = Limits(force=40.0, x_min=-3.9, x_max=3.9, v_max=3.9)  # equality, not supervision
@@ -63,6 +66,7 @@ def lockstep(hil_env, tmp_path_factory) -> dict:
     return {"res": run_hil(cfg, out), "scenario": s, "cfg": cfg, "out": out}
 
 
+@pytest.mark.vcan
 def test_lockstep_equals_the_offline_bench_with_one_period_of_delay(lockstep) -> None:
     res, s, cfg = lockstep["res"], lockstep["scenario"], lockstep["cfg"]
     offline = offline_replay(s, scaling=cfg.scaling)
@@ -81,6 +85,7 @@ def test_lockstep_equals_the_offline_bench_with_one_period_of_delay(lockstep) ->
                   f"{res.summary.run.wall_time_s:.1f} s")
 
 
+@pytest.mark.vcan
 def test_lockstep_injected_canopen_garbage_is_rejected_and_logged(lockstep) -> None:
     res, out = lockstep["res"], lockstep["out"]
     sent = read_sent(out / "injected.csv")
@@ -120,6 +125,7 @@ def realtime(hil_env, tmp_path_factory) -> dict:
             "env": hil_env}
 
 
+@pytest.mark.vcan
 def test_realtime_misses_within_budget_and_the_replay_is_bit_exact(realtime) -> None:
     res, s, cfg = realtime["res"], realtime["scenario"], realtime["cfg"]
     n = res.summary.n_steps
@@ -144,6 +150,7 @@ def test_realtime_misses_within_budget_and_the_replay_is_bit_exact(realtime) -> 
                   f"p50 {t.p50:.0f} p99 {t.p99:.0f} max {t.max:.0f}; replay bit-exact")
 
 
+@pytest.mark.vcan
 def test_realtime_timing_is_measured_and_never_negative(realtime) -> None:
     res = realtime["res"]
     rtt = res.summary.loop_rtt_us
@@ -269,6 +276,7 @@ def test_master_heartbeat_lost(hil_env, tmp_path) -> None:
     _check_reaction(m, summary, states, cia402.ERR_HEARTBEAT)
 
 
+@pytest.mark.vcan
 def test_sync_lost(hil_env, tmp_path) -> None:
     def stop_sync(m: Master) -> None:
         m.drive.sync_task.stop()
@@ -308,6 +316,7 @@ def test_a_controller_fault_ends_the_session_safely(hil_env, tmp_path) -> None:
     assert max(abs(res.drive["u_applied"][-5:])) == 0.0
 
 
+@pytest.mark.vcan
 def test_a_killed_controller_leaves_the_drive_safe(hil_env, tmp_path) -> None:
     ticks = 400
     s = scenario("--task", "ramp", "--duration", repr(ticks / hil_env.rate_hz), "--rate",

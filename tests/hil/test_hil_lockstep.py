@@ -11,10 +11,12 @@ from hil_helpers import REPORT, differing_columns, missing_from_log, read_log, s
 
 from controller.bench.fault_injector import LIVE_FAULTS, read_sent
 from controller.bench.hil import HilConfig, offline_replay, run_hil
+from controller.bus import frames
 from controller.law.registry import CONTROLLERS
 from controller.node import Limits
 
-pytestmark = pytest.mark.vcan  # CI also runs these in the vcan0 guest
+# In the vcan0 guest too (marked vcan): one lockstep run with injected frames on SocketCAN
+# (raw sockets, the frame log); fixed point vs float is not about the bus: native only.
 
 #: The float reference controller (the adaptive compensator; static until it is registered).
 FLOAT = "adaptive" if "adaptive" in CONTROLLERS else "static"
@@ -32,6 +34,7 @@ def run(hil_env, tmp_path_factory) -> dict:
     return {"res": run_hil(cfg, out), "scenario": s, "out": out}
 
 
+@pytest.mark.vcan
 def test_lockstep_trace_equals_offline_wire_bench_bit_for_bit(run) -> None:
     res, s = run["res"], run["scenario"]
     offline = offline_replay(s)
@@ -43,6 +46,7 @@ def test_lockstep_trace_equals_offline_wire_bench_bit_for_bit(run) -> None:
                   f"injected, 0 misses, wall {res.summary.run.wall_time_s:.1f} s")
 
 
+@pytest.mark.vcan
 def test_injected_invalid_frames_are_rejected_counted_and_logged(run) -> None:
     res, out = run["res"], run["out"]
     sent = read_sent(out / "injected.csv")
@@ -65,6 +69,7 @@ def test_injected_invalid_frames_are_rejected_counted_and_logged(run) -> None:
     assert "rejected FEEDBACK (0x010): CRC byte" in ctrl_log
 
 
+@pytest.mark.vcan
 def test_frame_log_holds_every_frame_sent(run) -> None:
     res, out = run["res"], run["out"]
     logged = read_log(out / "frames.blf")
@@ -72,6 +77,22 @@ def test_frame_log_holds_every_frame_sent(run) -> None:
     sent = read_sent(out / "injected.csv")
     assert len(logged) == sum(tx.values()) + len(sent) == res.summary.frames.logged
     assert not missing_from_log(sent, logged)
+
+
+@pytest.mark.vcan
+def test_lockstep_status_frames_carry_no_wall_clock_flags(run) -> None:
+    """Lockstep has no deadlines: however slow the machine, no CTRL_STATUS on the wire
+    says DEADLINE_MISS or CMD_STALE (they once did in about a seventh of the frames)."""
+    injected = {bytes(m.data) for m in read_sent(run["out"] / "injected.csv")
+                if m.arbitration_id == frames.CTRL_STATUS_ID}
+    status = [frames.decode(m.arbitration_id, bytes(m.data))
+              for m in read_log(run["out"] / "frames.blf")
+              if m.arbitration_id == frames.CTRL_STATUS_ID and bytes(m.data) not in injected]
+    assert len(status) >= run["scenario"].n_steps // 10
+    wall = frames.Fault.DEADLINE_MISS | frames.Fault.CMD_STALE
+    flagged = [st.tick for st in status if st.faults & wall]
+    assert flagged == [], f"{len(flagged)} of {len(status)} CTRL_STATUS flagged"
+    assert run["res"].summary.faults.controller == []
 
 
 def test_lockstep_fixed_point_controller_is_bit_identical(hil_env, tmp_path) -> None:

@@ -49,7 +49,9 @@ from controller.bus.dbc import signal_format
 from controller.cli.hil import main_hil
 from controller.law.params import ControllerParams
 
-pytestmark = pytest.mark.vcan  # CI also runs these in the vcan0 guest
+# In the vcan0 guest too (marked vcan): the real-time run on SocketCAN, its kernel receive
+# timestamps and the deadline budget there. The overrun's accounting is the loop's own
+# logic, whatever the bus: native only.
 
 CYCLES = 1000
 MISS_BUDGET = 0.001  # at most 0.1 % of the cycles late by the loop's fault
@@ -75,6 +77,7 @@ def run(hil_env, tmp_path_factory) -> dict:
             "env": hil_env}
 
 
+@pytest.mark.vcan
 def test_cli_writes_frame_log_timing_trace_and_summary(run) -> None:
     out, summary = run["out"], run["summary"]
     assert (out / "trace.png").read_bytes()[:8] == PNG_MAGIC
@@ -103,6 +106,7 @@ def _stall_text(m: dict) -> str:
             f"CPUs, max {st['ms_max']:.1f} ms, total {st['ms_total']:.1f} ms)")
 
 
+@pytest.mark.vcan
 def test_deadline_misses_within_budget(run) -> None:
     m = run["summary"]
     t, c, w = m["turnaround_us"], m["compute_us"], m["wakeup_lateness_us"]
@@ -148,6 +152,7 @@ def test_an_injected_overrun_is_counted_against_the_loop(overrun) -> None:
     assert OVERRUN_TICK in a["loop_ticks"] and OVERRUN_TICK not in a["platform_ticks"]
 
 
+@pytest.mark.vcan
 def test_schedule_is_absolute_and_lateness_separate_from_compute(run) -> None:
     d = run["drive"]
     period = round(1e9 / run["env"].rate_hz)
@@ -158,6 +163,7 @@ def test_schedule_is_absolute_and_lateness_separate_from_compute(run) -> None:
     assert np.all(d["fb_tx_ns"] - d["wake_ns"] == d["compute_ns"])
 
 
+@pytest.mark.vcan
 def test_replay_of_the_hold_schedule_is_bit_exact(run) -> None:
     applied = run["drive"]["cmd_tick"].astype(int).tolist()
     replay = offline_replay(run["scenario"], applied)
@@ -177,6 +183,7 @@ def _impulse_peak() -> float:
     return float(np.max(np.abs(g)))
 
 
+@pytest.mark.vcan
 def test_tracks_the_offline_bench_within_the_derived_tolerance(run) -> None:
     s, d = run["scenario"], run["drive"]
     ideal = offline_replay(s)
@@ -201,6 +208,7 @@ def test_tracks_the_offline_bench_within_the_derived_tolerance(run) -> None:
     assert m["stick_fraction"] == m0["stick_fraction"] == 0.0
 
 
+@pytest.mark.vcan
 def test_nodes_report_cpu(run) -> None:
     cpu = run["summary"]["cpu"]
     for node in ("drive", "controller"):
@@ -208,6 +216,7 @@ def test_nodes_report_cpu(run) -> None:
     assert Path(run["out"] / "drive.json").exists()
 
 
+@pytest.mark.vcan
 def test_latencies_are_never_negative(run) -> None:
     """feedback_latency_us (the controller's receive timestamp of FEEDBACK(k) minus the
     drive's instant just before it sent the frame) and loop_rtt_us (the drive's receive
