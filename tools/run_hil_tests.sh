@@ -15,7 +15,9 @@
 # the guest's nodes fork from a preloaded server (controller/bench/launcher.py).
 # Extra arguments go to pytest.
 # Environment: PY (python, default .venv/bin/python), HIL_GUEST_TIMEOUT (s, default 1500),
-# HIL_GUEST_SMP (guest vCPUs, default 2: TCG runs one host thread per vCPU).
+# HIL_GUEST_SMP (guest vCPUs, default 2: TCG runs one host thread per vCPU), HIL_GUEST_NICE
+# (QEMU's niceness, default -10 as root: unrelated host load does not stall the vCPUs the
+# guest's real-time tests run on, as a HIL machine is not shared with a compile job).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -45,5 +47,8 @@ echo "run_hil_tests: byte-compiled in $((SECONDS - t0)) s; host pace ${pace} s" 
 env_args=(-e "FRICTION_HIL_HOST_PACE_S=$pace")
 [[ -n ${FRICTION_HIL_RATE:-} ]] && env_args+=(-e "FRICTION_HIL_RATE=$FRICTION_HIL_RATE")
 [[ -n ${FRICTION_HIL_RT_PRIORITY:-} ]] && env_args+=(-e "FRICTION_HIL_RT_PRIORITY=$FRICTION_HIL_RT_PRIORITY")
-exec "$PY" tools/vcan_vm.py --timeout "$timeout" --smp "${HIL_GUEST_SMP:-2}" "${env_args[@]}" -- \
-    "$PY" -m pytest tests/hil -m vcan -p no:cacheprovider "$@"
+# only the files that hold vcan tests: the guest need not import (under TCG) the others
+mapfile -t files < <(grep -l "pytest.mark.vcan" tests/hil/test_*.py)
+exec "$PY" tools/vcan_vm.py --timeout "$timeout" --smp "${HIL_GUEST_SMP:-2}" \
+    --nice "${HIL_GUEST_NICE:--10}" "${env_args[@]}" -- \
+    "$PY" -m pytest "${files[@]}" -m vcan -p no:cacheprovider "$@"

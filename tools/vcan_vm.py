@@ -56,6 +56,10 @@ GUEST_MODULES = ("virtio_pci", "9pnet_virtio", "9p", "overlay", "can", "can_raw"
                  "vcan")
 ENV_PASSTHROUGH = ("PATH", "HOME", "PYTHONPATH")
 KERNEL_ARGS = "console=ttyS0 panic=-1 mitigations=off preempt=full"
+#: With more than one vCPU the guest's kernel distrusts the TSC (its sync check fails
+#: under TCG) and falls back to the HPET, whose every read is an emulated MMIO access
+#: (5.4 against 3.5 us per clock read, measured); TCG's TSCs all follow the host clock.
+SMP_KERNEL_ARGS = " tsc=reliable clocksource=tsc"
 KERNEL_QUIET = " quiet loglevel=0"
 EXIT_TIMEOUT = 124
 EXIT_GUEST_ERROR = 125
@@ -530,6 +534,14 @@ class _Console:
                 self._show(line + b"\n")
 
 
+def _check_nice(nice: int) -> None:
+    """OSError unless this process may lower its niceness to `nice` (try in a child)."""
+    res = subprocess.run(["nice", "-n", str(nice), "true"], capture_output=True, text=True,
+                         check=False)
+    if res.returncode or res.stderr.strip():
+        raise OSError(res.stderr.strip() or f"nice exit {res.returncode}")
+
+
 def run_in_guest(
     cmd: list[str],
     workdir: Path,
@@ -537,6 +549,7 @@ def run_in_guest(
     *,
     mem_mb: int = 1024,
     smp: int = 1,
+    nice: int = 0,
     env: Mapping[str, str] | None = None,
     verbose: bool = False,
     stdout: IO[bytes] | IO[str] | None = None,
@@ -546,8 +559,11 @@ def run_in_guest(
     """Run ``cmd`` in a fresh guest with vcan0 up and cwd ``workdir``; return its exit code.
 
     stdout/stderr default to the host's; ``env`` adds to PATH, HOME and PYTHONPATH
-    (taken from the host when set). Raises GuestTimeout after ``timeout`` seconds
-    (boot included) and GuestError when the guest fails before reporting.
+    (taken from the host when set). `nice`: QEMU's scheduling niceness on the host (a
+    negative one, as root, keeps unrelated host load from stalling the vCPUs; refused
+    without the right, the guest runs at the normal one and says so). Raises
+    GuestTimeout after ``timeout`` seconds (boot included) and GuestError when the guest
+    fails before reporting.
     """
     if not cmd:
         raise ValueError("empty command")
@@ -597,14 +613,23 @@ def run_in_guest(
             "-accel", "tcg" + (",thread=multi" if smp > 1 else ""),
             "-cpu", "max", "-smp", str(smp), "-m", str(mem_mb), "-display", "none",
             "-nic", "none", "-no-reboot", "-kernel", str(kit / meta["kernel"]),
-            "-initrd", str(initrd), "-append", KERNEL_ARGS + ("" if verbose else KERNEL_QUIET),
+            "-initrd", str(initrd), "-append", KERNEL_ARGS + (SMP_KERNEL_ARGS if smp > 1
+                                                              else "")
+            + ("" if verbose else KERNEL_QUIET),
             *chardevs, *shares,
         ]  # fmt: skip
         if verbose:
             _step("starting: " + shlex.join(argv))
+        if nice:
+            try:  # inherited by QEMU and every thread it starts (the vCPUs)
+                _check_nice(nice)
+            except OSError as exc:
+                _step(f"cannot run QEMU at nice {nice} ({exc}); it runs at the normal one")
+                nice = 0
         t0 = time.monotonic()
         proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT)  # fmt: skip
+                                stderr=subprocess.STDOUT,
+                                preexec_fn=(lambda: os.nice(nice)) if nice else None)
         for thread in threads:
             thread.start()
         try:
@@ -648,6 +673,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--mem", type=int, default=1024, help="guest memory in MB")
     parser.add_argument("--smp", type=int, default=1,
                         help="guest vCPUs (more than 1: TCG runs one host thread per vCPU)")
+    parser.add_argument("--nice", type=int, default=0,
+                        help="QEMU's niceness on the host (negative: as root, ahead of "
+                             "unrelated load)")
     parser.add_argument("--prepare-only", action="store_true", help="build the kit and exit")
     parser.add_argument("--verbose", action="store_true", help="show the guest's console")
     parser.add_argument("-e", "--env", action="append", default=[], metavar="NAME=VALUE")
@@ -668,7 +696,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.smp < 1:
             parser.error("--smp must be >= 1")
         return run_in_guest(cmd, args.workdir, args.timeout, mem_mb=args.mem, smp=args.smp,
-                            env=extra, verbose=args.verbose, kit=kit)
+                            nice=args.nice, env=extra, verbose=args.verbose, kit=kit)
     except GuestTimeout as exc:
         print(f"vcan_vm: error: {exc}", file=sys.stderr)
         return EXIT_TIMEOUT

@@ -100,8 +100,8 @@ def run_node(node: NodeLoop, bus: Closable, on_rearm: Callable[[], None],
     node.warm_up()
     node.open_record(record)
     try:
-        if ready:
-            atomic_write_text(ready, "ready\n")
+        if ready:  # "ready PID": a harness may signal the node by it
+            atomic_write_text(ready, f"ready {os.getpid()}\n")
         node.run()
     finally:
         try:

@@ -85,7 +85,7 @@ def _guest_pace() -> GuestPace | None:
     from pace import seconds
 
     host = os.environ.get("FRICTION_HIL_HOST_PACE_S")
-    return GuestPace(float(host) if host else None, seconds(tries=2))
+    return GuestPace(float(host) if host else None, seconds(tries=3, best=False))
 
 
 PACE = _guest_pace()

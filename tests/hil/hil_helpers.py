@@ -95,8 +95,9 @@ REPORT: list[str] = []  # timing lines printed at the end of the session (confte
 
 
 class ControllerKiller:
-    """Kills the run's controller (SIGKILL) once `log` holds `text` (after `delay` s), from
-    a thread; `killed_at` holds the monotonic time of each kill."""
+    """Kills the run's controller (SIGKILL, by the pid its ready file names) once `log`
+    holds `text` (after `delay` s), from a thread; `killed_at` holds the monotonic time of
+    each kill."""
 
     def __init__(self, out: Path, log: str, text: str, delay: float = 0.0) -> None:
         self.killed_at: list[float] = []
@@ -111,8 +112,10 @@ class ControllerKiller:
                                                       else ""):
             time.sleep(0.05)
         time.sleep(delay)
-        for pid in alive_pids_mentioning(str(out / "controller.csv")):
-            os.kill(pid, signal.SIGKILL)
+        ready = out / ".controller.ready"
+        words = ready.read_text().split() if ready.exists() else []
+        if words[:1] == ["ready"] and len(words) == 2:
+            os.kill(int(words[1]), signal.SIGKILL)
             self.killed_at.append(time.monotonic())
 
     def join(self) -> list[float]:

@@ -1,9 +1,10 @@
 """How fast this machine runs Python: the calibration of the HIL suite's guest run.
 
 `seconds()` times a fixed pure-Python workload (integer arithmetic, lists, dicts and
-calls: what a node's cycle does) as the best of a few tries. tools/run_hil_tests.sh
-measures it on the host and hands it to the vcan0 guest (``FRICTION_HIL_HOST_PACE_S``),
-whose conftest measures it again: their ratio is how much slower the guest runs Python.
+calls: what a node's cycle does). tools/run_hil_tests.sh measures its best of a few
+tries on the host and hands it to the vcan0 guest (``FRICTION_HIL_HOST_PACE_S``), whose
+conftest measures the mean of a few tries (the vCPU stalls count): their ratio is how
+much slower the guest runs Python than the host can.
 ``python tests/hil/pace.py`` prints the host's figure.
 """
 
@@ -23,14 +24,15 @@ def _workload(n: int) -> int:
     return acc
 
 
-def seconds(tries: int = 3) -> float:
-    """Best wall time of `tries` runs of the workload [s]."""
-    best = float("inf")
+def seconds(tries: int = 3, best: bool = True) -> float:
+    """Wall time of the workload [s]: the best of `tries` runs (the machine's speed), or
+    their mean (`best=False`: its speed with the stalls it had meanwhile)."""
+    times = []
     for _ in range(tries):
         t0 = time.perf_counter()
         _workload(WORK)
-        best = min(best, time.perf_counter() - t0)
-    return best
+        times.append(time.perf_counter() - t0)
+    return min(times) if best else sum(times) / len(times)
 
 
 if __name__ == "__main__":
