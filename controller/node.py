@@ -27,12 +27,14 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
 
 from controller.bus import frames, schedule
+from controller.bus.receiver import recv_error_text
 from controller.bus.report import NodeSummary
 from controller.drives.base import Drive, Sample, WireRange, check_limits
 from controller.drives.own import RESYNC_PERIODS, WIRE, OwnDrive
@@ -43,10 +45,10 @@ from controller.runtime.process import Stop, cpu_times
 from controller.runtime.records import RecordStream, write_json
 from controller.runtime.timing import (
     ClockMap,
+    LatencyAccumulator,
     LatencyStats,
     busy_wait,
     gc_paused,
-    latency_stats,
     now_ns,
 )
 
@@ -58,6 +60,12 @@ log = logging.getLogger("controller")
 BASE_COLUMNS = ("tick", "t", "x_meas", "v_meas", "xd", "vd", "xd_nom", "u", "u_sent", "mode",
                 "faults", "rx_ns", "kernel_rx_ns", "tx_ns", "turnaround_ns", "compute_ns")
 EXIT_OK, EXIT_FAULTED = 0, 1
+#: The newest rows kept in memory (for tests and a post-mortem look); the record on disk
+#: has them all and the summary's statistics are streamed, so memory stays flat.
+ROWS_KEPT = 1024
+#: Receive errors (``bus.recv`` raising: a malformed datagram, the interface down) for
+#: this long without a frame between them: the bus is gone, the node ends (faulted).
+BUS_FAIL_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -207,7 +215,11 @@ class ControllerNode:
         self.last_valid_ns: int | None = None
         self.rearm_requested = False
         self.behind = 0
-        self.rows: list[tuple[object, ...]] = []
+        self.rows: deque[tuple[object, ...]] = deque(maxlen=ROWS_KEPT)
+        self.cycles = 0  # rows produced (the record has them all)
+        self.turnaround = LatencyAccumulator()
+        self.compute = LatencyAccumulator()
+        self.rx_queue = LatencyAccumulator()
         self.columns = (*BASE_COLUMNS, *self.law.telemetry_keys)
         self.record: RecordStream | None = None
         self.t_start = time.monotonic()
@@ -215,6 +227,9 @@ class ControllerNode:
         self.stopped_early = False
         self.done = False
         self.ever_faulted = False
+        self.recv_errors = 0  # bus.recv raised (counted as rejected RecvError too)
+        self.recv_failing_since: float | None = None  # first of consecutive errors
+        self.recv_error = ""  # the newest receive error, one line
 
     @property
     def rx(self):  # -> Receiver of the profile (tests and summaries read its stats)
@@ -283,7 +298,9 @@ class ControllerNode:
             self.latch(frames.Fault.FEEDBACK_STALE,
                        f"no valid {self.drive.feedback_name} for {silent_ms:.1f} ms "
                        f"(> {self.cfg.stale_cycles} cycles / {self.cfg.stale_s * 1e3:.1f} ms)"
-                       f", last tick {self.tick}{self.drive.invalid_note()}")
+                       f", last tick {self.tick}{self.drive.invalid_note()}"
+                       + (f"; the bus is failing: {self.recv_error}"
+                          if self.recv_failing_since is not None else ""))
 
     # ---------------------------------------------------------------- receiving
 
@@ -316,7 +333,13 @@ class ControllerNode:
         last_frame = time.monotonic()
         try:
             while not self.done and not self.drive.session_over:
-                msg = self.bus.recv(self._timeout())
+                try:
+                    msg = self.bus.recv(self._timeout())
+                except (can.CanError, OSError) as exc:
+                    if self._recv_failed(exc):
+                        break
+                    continue
+                self.recv_failing_since = None
                 rx_ns = now_ns()
                 if self.rearm_requested:
                     self.rearm()
@@ -334,9 +357,33 @@ class ControllerNode:
                 self._on_timer(now_ns())
         except Stop:
             self.stopped_early = True
-            log.warning("controller: stopped by signal after %d cycles", len(self.rows))
+            log.warning("controller: stopped by signal after %d cycles", self.cycles)
         finally:
             self.loop_s = time.monotonic() - t0
+
+    def _recv_failed(self, exc: BaseException) -> bool:
+        """A receive error: counted (rejected RecvError) and logged in one line, never a
+        traceback; True once errors have lasted BUS_FAIL_S with no frame between (the
+        node latches a fault and ends)."""
+        self.recv_error = text = recv_error_text(exc)
+        self.recv_errors += 1
+        stats = self.drive.stats
+        stats.rejected["RecvError"] = stats.rejected.get("RecvError", 0) + 1
+        if self.recv_errors <= 20:
+            log.warning("controller: bus receive failed: %s [RecvError]", text)
+        now = time.monotonic()
+        if self.recv_failing_since is None:
+            self.recv_failing_since = now
+        else:
+            time.sleep(0.001)  # a persistent error: do not spin
+        self._on_timer(now_ns())
+        if now - self.recv_failing_since >= BUS_FAIL_S:
+            why = f"the bus failed: receive errors for {now - self.recv_failing_since:.1f} " \
+                  f"s, last: {text}"
+            self.latch(frames.Fault.FEEDBACK_STALE, why)
+            log.error("controller: %s; ending", why)
+            return True
+        return False
 
     def _on_timer(self, t: int) -> None:
         self._check_stale(t)
@@ -392,6 +439,10 @@ class ControllerNode:
                rx_ns, kernel_ns, tx_ns, tx_ns - rx_ns, compute,
                *(tele.get(key, math.nan) for key in self.law.telemetry_keys))
         self.rows.append(row)
+        self.cycles += 1
+        self.turnaround.add(tx_ns - rx_ns)
+        self.compute.add(compute)
+        self.rx_queue.add(rx_ns - kernel_ns)
         self.drive.after_cycle(tick, self, bool(self.latched) and not was_latched)
         if self.record is not None:
             self.record.add(row)
@@ -402,20 +453,16 @@ class ControllerNode:
     # ---------------------------------------------------------------- outputs
 
     def summary(self) -> ControllerSummary:
-        idx = {name: i for i, name in enumerate(self.columns)}
-        turn = [r[idx["turnaround_ns"]] for r in self.rows]
-        comp = [r[idx["compute_ns"]] for r in self.rows]
-        queue = [r[idx["rx_ns"]] - r[idx["kernel_rx_ns"]] for r in self.rows]
         user, sys_ = cpu_times()
         return ControllerSummary(
             node="controller", rate_hz=self.cfg.spec.rate_hz, stopped_early=self.stopped_early,
             final_mode=self.mode.name, rx=self.drive.stats, tx=self.drive.tx,
-            compute_us=latency_stats(comp), cpu_user_s=user, cpu_sys_s=sys_,
+            compute_us=self.compute.stats(), cpu_user_s=user, cpu_sys_s=sys_,
             loop_s=self.loop_s, wall_s=time.monotonic() - self.t_start,
-            controller=self.cfg.spec.controller, cycles=len(self.rows), last_tick=self.tick,
+            controller=self.cfg.spec.controller, cycles=self.cycles, last_tick=self.tick,
             latched=self.latched.name if self.latched else None,
             fault_events=list(self.fault_events), behind=self.behind,
-            turnaround_us=latency_stats(turn), rx_queue_us=latency_stats(queue),
+            turnaround_us=self.turnaround.stats(), rx_queue_us=self.rx_queue.stats(),
             profile=self.drive.profile)
 
     def finish(self, summary: Path | None) -> None:
@@ -432,7 +479,7 @@ class ControllerNode:
         """1 if the run faulted (a fault was latched, or no feedback came at all), else 0."""
         if self.ever_faulted:
             return EXIT_FAULTED
-        if not self.rows:
+        if not self.cycles:
             log.error("controller: no valid %s received: nothing was controlled",
                       self.drive.feedback_name)
             return EXIT_FAULTED

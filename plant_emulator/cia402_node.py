@@ -35,7 +35,7 @@ import can
 from controller.bus import cob, eds
 from controller.bus.cob import CobError, NmtState
 from controller.bus.frames import Mode
-from controller.bus.receiver import RxStats
+from controller.bus.receiver import RxStats, recv_error_text
 from controller.runtime.process import Stop, cpu_times
 from controller.runtime.records import RecordStream, write_json
 from controller.runtime.timing import ClockMap, gc_paused, latency_stats, now_ns
@@ -48,6 +48,7 @@ log = logging.getLogger("drive")
 
 SDO_COMMANDS = frozenset(range(7))  # client command specifiers 0..6 (CiA 301)
 END_QUIET_S = 1.0  # after the record is complete: no SYNC this long ends the node
+BUS_FAIL_S = 1.0  # receive errors this long without a frame between: the bus is gone
 MAX_WAIT_S = 0.1
 
 
@@ -142,6 +143,8 @@ class Cia402Node:
         self.own: set[int] = set()
         self.version = -1
         self.stop_requested = False  # set from another thread (tests): end the loop
+        self.recv_failing_since: int | None = None  # first of consecutive recv errors
+        self.recv_error = ""
 
     # ------------------------------------------------------------------ bus
 
@@ -319,6 +322,10 @@ class Cia402Node:
         if self._record_complete() and d.last_sync_ns is not None and \
                 now - d.last_sync_ns > END_QUIET_S * 1e9:
             return f"record complete and no SYNC for {END_QUIET_S:g} s"
+        if self.recv_failing_since is not None and not d.ramp_active and \
+                not d.free_running and now - self.recv_failing_since > BUS_FAIL_S * 1e9:
+            return f"the bus failed: receive errors for {BUS_FAIL_S:g} s, last: " \
+                   f"{self.recv_error}"
         if now - self.last_frame_ns > self.cfg.idle_exit * 1e9:
             return f"no frame for {self.cfg.idle_exit:g} s"
         return ""
@@ -329,7 +336,18 @@ class Cia402Node:
 
     def step(self, timeout: float) -> str:
         """Receive (up to `timeout` s), handle, run the timers; the end reason or ""."""
-        msg = self.bus.recv(timeout)
+        try:
+            msg = self.bus.recv(timeout)
+        except (can.CanError, OSError) as exc:  # counted, one line: never a traceback
+            msg = None
+            self.recv_error = recv_error_text(exc)
+            self.rx.reject("RecvError", f"bus receive failed: {self.recv_error}")
+            if self.recv_failing_since is None:
+                self.recv_failing_since = now_ns()
+            else:
+                time.sleep(min(timeout, 0.001))  # a persistent error: do not spin
+        else:
+            self.recv_failing_since = None
         now = now_ns()
         if msg is not None:
             self.handle(msg, now)
@@ -445,7 +463,7 @@ class Cia402Node:
 
     def exit_code(self) -> int:
         """1 if a fault reaction ran, or the drive idled out never enabled; else 0."""
-        if self.drive.faulted:
+        if self.drive.faulted or self.end_reason.startswith("the bus failed"):
             return 1
         if self.end_reason.startswith("no frame") and not self.drive.ever_enabled:
             return 1

@@ -38,7 +38,7 @@ import can
 
 from controller.bus import frames, schedule
 from controller.bus.counters import unwrap_tick
-from controller.bus.receiver import Receiver
+from controller.bus.receiver import Receiver, recv_error_text
 from controller.bus.report import NodeSummary
 from controller.bus.schedule import MAX_LOOP_RATE_HZ
 from controller.runtime.process import Stop, cpu_times
@@ -293,10 +293,20 @@ class DriveNode:
         self.tx_counts[name] += 1
 
     def _poll(self, timeout: float) -> None:
-        msg = self.bus.recv(timeout)
+        msg = self._recv(timeout)
         while msg is not None:
             self.drive.on_message(msg)
-            msg = self.bus.recv(0.0)
+            msg = self._recv(0.0)
+
+    def _recv(self, timeout: float) -> can.Message | None:
+        """`bus.recv`; a receive error (a datagram that is no CAN frame, the interface
+        down) is counted as rejected RecvError and logged in one line, never a traceback:
+        the drive's own supervision (command timeout: safe torque off) covers a bus gone."""
+        try:
+            return self.bus.recv(timeout)
+        except (can.CanError, OSError) as exc:
+            self.drive.rx.reject("RecvError", f"bus receive failed: {recv_error_text(exc)}")
+            return None
 
     def _publish(self, k: int, s: PlantState) -> int:
         """FEEDBACK(k) (and DRIVE_STATUS on its phase); returns the instant just before

@@ -23,6 +23,14 @@ _FLAG_OF = {"BadCrc": "CRC_ERROR", "WrongDlc": "DLC_ERROR", "NotClassicCan": "DL
             "Older": "COUNTER_ERROR"}
 
 
+def recv_error_text(exc: BaseException) -> str:
+    """One line naming an error `bus.recv` raised (a datagram that is no CAN frame, the
+    interface gone) and its cause: python-can chains the decoder's exception."""
+    cause = exc.__cause__ or exc.__context__
+    text = f"{type(exc).__name__}: {exc}"
+    return f"{text} ({type(cause).__name__}: {cause})" if cause is not None else text
+
+
 @dataclass
 class RxStats:
     """What a node's receive side saw (JSON-ready via `as_dict`)."""

@@ -41,7 +41,7 @@ import can
 from controller.bus import cia402, cob
 from controller.bus.cia402 import AxisScaling, Command, State
 from controller.bus.pdo import PdoError
-from controller.bus.receiver import RxStats
+from controller.bus.receiver import RxStats, recv_error_text
 from controller.drives.base import DriveError, NodeState, Sample, WireRange
 from controller.drives.canopen_setup import Cia402Settings, Configured, configure
 from controller.runtime.timing import ClockMap, now_ns
@@ -398,7 +398,7 @@ class Cia402Drive:
         sent_for = -1
         deadline_boot = time.monotonic() + max(1.0, 50 * self.dt)
         while True:
-            msg = self.bus.recv(0.05)
+            msg = self._recv(0.05)
             now = time.monotonic()
             if msg is not None:
                 self.on_frame(msg, now_ns())
@@ -480,9 +480,19 @@ class Cia402Drive:
     def _receive_until(self, done: Callable[[], bool], seconds: float) -> None:
         end = time.monotonic() + seconds
         while not done() and time.monotonic() < end:
-            msg = self.bus.recv(max(0.0, end - time.monotonic()))
+            msg = self._recv(max(0.0, end - time.monotonic()))
             if msg is not None:
                 self.on_frame(msg, now_ns())
+
+    def _recv(self, timeout: float) -> can.Message | None:
+        """`bus.recv` outside the node's loop (enabling, the shutdown): a receive error
+        is counted and logged in one line (rejected RecvError), as a frame not received."""
+        try:
+            return self.bus.recv(timeout)
+        except (can.CanError, OSError) as exc:
+            self._reject("RecvError", f"bus receive failed: {recv_error_text(exc)}")
+            time.sleep(min(timeout, 0.001))
+            return None
 
 
 def summary_extra(drive: Cia402Drive) -> dict[str, object]:

@@ -75,6 +75,7 @@ class OwnDrive:
         self.drive_mode: frames.Mode | None = None
         self.peer_fault: str | None = None
         self.next_heartbeat_ns: int | None = None
+        self.tx_errors = 0
 
     @property
     def stats(self) -> RxStats:
@@ -82,7 +83,7 @@ class OwnDrive:
 
     @property
     def tx(self) -> dict[str, int]:
-        return dict(self._tx)
+        return {**self._tx, "errors": self.tx_errors} if self.tx_errors else dict(self._tx)
 
     def warm_up(self) -> None:
         fb = frames.encode_feedback(frames.Feedback(0.0, 0.0, 0))
@@ -102,8 +103,16 @@ class OwnDrive:
     # ---------------------------------------------------------------- sending
 
     def _send(self, frame: frames.Frame, name: str) -> None:
-        self.bus.send(can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
-                                  is_extended_id=False))
+        """One frame out; a send error (the bus gone, a full queue) is counted and logged
+        in one line: the drive's command timeout and the node's stale check cover it."""
+        try:
+            self.bus.send(can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
+                                      is_extended_id=False))
+        except (can.CanError, OSError) as exc:
+            self.tx_errors += 1
+            if self.tx_errors <= 20:
+                log.warning("controller: cannot send %s: %s", name, exc)
+            return
         self._tx[name] += 1
 
     def _next_alive(self, name: str) -> int:
@@ -166,11 +175,11 @@ class OwnDrive:
     def close(self, node: NodeState) -> None:
         """Zero force for the next tick and CTRL_STATUS SAFE_STOP: the node is leaving."""
         nxt = self.tick + 1 if self.tick is not None else 0
-        try:
-            self.command(nxt, 0.0)
-            self.send_status(nxt, node)
-        except (can.CanError, OSError) as exc:  # the bus itself failed: nothing to send on
-            log.error("controller: could not send the final zero force: %s", exc)
+        errors = self.tx_errors
+        self.command(nxt, 0.0)
+        self.send_status(nxt, node)
+        if self.tx_errors > errors:  # the bus itself failed: nothing to send on
+            log.error("controller: could not send the final zero force")
             return
         log.info("controller: sent zero force for tick %d and SAFE_STOP before exiting", nxt)
 

@@ -106,6 +106,72 @@ def latency_stats(values_ns: Iterable[float]) -> LatencyStats:
                         math.fsum(a) / len(a) / 1e3)
 
 
+class LatencyAccumulator:
+    """`latency_stats` of a stream in bounded memory, for runs of any length: n, max and
+    mean exact; the percentiles from a histogram of logarithmic bins (8 significant bits:
+    a bin's midpoint is within 0.4 % of every value in it), interpolated between ranks as
+    `percentile` does. Memory: at most a few thousand bins, whatever the run's length."""
+
+    __slots__ = ("_bins", "_max", "_sum", "n")
+
+    def __init__(self) -> None:
+        self._bins: dict[int, int] = {}
+        self.n = 0
+        self._sum = 0.0
+        self._max = -math.inf
+
+    def add(self, value_ns: float) -> None:
+        if not math.isfinite(value_ns):
+            return
+        self.n += 1
+        self._sum += value_ns
+        if value_ns > self._max:
+            self._max = value_ns
+        key = _bin_of(value_ns)
+        self._bins[key] = self._bins.get(key, 0) + 1
+
+    def stats(self) -> LatencyStats:
+        if not self.n:
+            nan = math.nan
+            return LatencyStats(0, nan, nan, nan, nan, nan)
+        ordered = sorted((_bin_value(k), c) for k, c in self._bins.items())
+
+        def at(rank: int) -> float:
+            seen = 0
+            for value, count in ordered:
+                seen += count
+                if rank < seen:
+                    return value
+            return ordered[-1][0]
+
+        def pct(q: float) -> float:
+            h = (self.n - 1) * q / 100.0
+            lo = math.floor(h)
+            a, b = at(lo), at(min(lo + 1, self.n - 1))
+            return min(a + (h - lo) * (b - a), self._max)
+
+        return LatencyStats(self.n, pct(50.0) / 1e3, pct(99.0) / 1e3, pct(99.9) / 1e3,
+                            self._max / 1e3, self._sum / self.n / 1e3)
+
+
+def _bin_of(value: float) -> int:
+    """Signed bin: 0 for 0, else +-(exponent * 256 + the top 8 bits of the mantissa)."""
+    if value == 0:
+        return 0
+    m, e = math.frexp(abs(value))
+    key = (e + 1100) * 256 + int(m * 256)  # e >= -1074: the key stays positive
+    return key if value > 0 else -key
+
+
+def _bin_value(key: int) -> float:
+    """The midpoint of a bin (exact for 0)."""
+    if key == 0:
+        return 0.0
+    e, q = divmod(abs(key), 256)
+    value = math.ldexp((q + 0.5) / 256, e - 1100)
+    return value if key > 0 else -value
+
+
 @contextmanager
 def gc_paused() -> Iterator[None]:
     """No cyclic garbage collection inside (its pauses cost milliseconds); the objects

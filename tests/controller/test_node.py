@@ -64,6 +64,7 @@ def test_overrun_spec_parses_and_names_bad_input() -> None:
 
 import itertools  # noqa: E402
 import threading  # noqa: E402
+import time  # noqa: E402
 
 import can  # noqa: E402
 from hypothesis import HealthCheck, given, settings  # noqa: E402
@@ -164,7 +165,7 @@ def test_the_controllers_tick_is_always_the_drives(ticks: list[int]) -> None:
         accepted = [t for i, t in enumerate(ticks) if t > max(ticks[:i], default=-1)]
         assert [c.tick for c in commands] == [t % 256 for t in accepted]
         assert w.node.rx.stats.rejected_total == rejected
-        assert len(w.node.rows) == len(accepted)
+        assert w.node.cycles == len(accepted)
     finally:
         w.close()
 
@@ -178,7 +179,7 @@ def test_a_replayed_frame_does_not_move_the_reference() -> None:
         row = w.node.rows[-1]
         w.feedback(100, at=102)
         w.feedback(102, at=103)
-        assert w.node.tick == 102 and len(w.node.rows) == 103
+        assert w.node.tick == 102 and w.node.cycles == 103
         assert w.node.rows[-1][0] == 102 and w.node.rows[-2] is row
         assert w.node.rx.stats.rejected == {"Older": 1}
     finally:
@@ -264,3 +265,72 @@ def test_the_node_sends_zero_force_and_safe_stop_whenever_it_ends(how: str) -> N
         assert status.mode is frames.Mode.SAFE_STOP
     finally:
         w.close()
+
+
+# ------------------------------------------------------------ receive errors (issue 15)
+
+from tests.udp_datagram import dlc10_datagram, send_datagram, udp_settings  # noqa: E402
+
+
+def _feedback_msg(k: int) -> can.Message:
+    frame = frames.encode_feedback(frames.Feedback(0.0, 0.0, k % 256))
+    return can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
+                       is_extended_id=False)
+
+
+def test_a_malformed_datagram_is_counted_and_the_run_goes_on() -> None:
+    """A "frame" of DLC 10 on the udp bus (python-can raises CanOperationError out of
+    recv): one rejected RecvError, one log line, the run completes all its ticks."""
+    settings = udp_settings()
+    bus, probe = can.Bus(**settings), can.Bus(**settings)
+    node = ControllerNode(bus, NodeConfig(ControlSpec("ramp", "pid", 1000.0), ticks=20,
+                                          idle_exit=2.0))
+
+    def feed() -> None:
+        for k in range(20):
+            if k == 10:
+                send_datagram(settings, dlc10_datagram())
+            probe.send(_feedback_msg(k))
+            time.sleep(0.005)
+
+    feeder = threading.Thread(target=feed, daemon=True)
+    feeder.start()
+    try:
+        node.run()
+        feeder.join(5)
+        assert node.tick == 19 and node.cycles == 20
+        assert node.drive.stats.rejected == {"RecvError": 1}
+        assert not node.latched and node.exit_code() == 0
+    finally:
+        bus.shutdown()
+        probe.shutdown()
+
+
+def test_a_bus_that_keeps_failing_latches_and_ends_the_node(
+        caplog: pytest.LogCaptureFixture) -> None:
+    """recv raising on every call (the interface gone: here python-can's virtual bus shut
+    down under the node): the node latches a fault naming the receive error, ends within
+    about BUS_FAIL_S and exits 1; no traceback."""
+    w = Wire(idle_exit=30.0, stale_cycles=100)
+    feeder = threading.Thread(target=lambda: [
+        (w.probe.send(_feedback_msg(k)), time.sleep(0.002)) for k in range(10)], daemon=True)
+
+    def closer() -> None:
+        while w.node.tick is None or w.node.tick < 9:
+            time.sleep(0.005)
+        w.bus.shutdown()
+
+    stopper = threading.Thread(target=closer, daemon=True)
+    feeder.start()
+    stopper.start()
+    try:
+        t0 = time.monotonic()
+        w.node.run()
+        assert time.monotonic() - t0 < 10
+        assert w.node.latched is frames.Fault.FEEDBACK_STALE  # stale or the bus: first wins
+        ended = [r.message for r in caplog.records if "the bus failed" in r.message]
+        assert len(ended) == 1 and "CanOperationError: Cannot operate on a closed bus" in \
+            ended[0], ended
+        assert w.node.recv_errors >= 2 and w.node.exit_code() == 1
+    finally:
+        w.probe.shutdown()

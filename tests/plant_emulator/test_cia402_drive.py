@@ -41,10 +41,11 @@ TIMING = ("wake_ns", "lateness_ns", "fb_tx_ns", "compute_ns", "cmd_rx_ns")
 class Rig:
     """The drive node in a thread on a fresh virtual channel, and the master's side."""
 
-    def __init__(self, tmp: Path | None = None, **cfg: object) -> None:
-        channel = f"cia402-{uuid.uuid4().hex}"
-        self.dbus = can.Bus(interface="virtual", channel=channel)
-        self.bus = can.Bus(interface="virtual", channel=channel)
+    def __init__(self, tmp: Path | None = None, bus: dict[str, object] | None = None,
+                 **cfg: object) -> None:
+        settings = bus or {"interface": "virtual", "channel": f"cia402-{uuid.uuid4().hex}"}
+        self.dbus = can.Bus(**settings)  # type: ignore[arg-type]
+        self.bus = can.Bus(**settings)  # type: ignore[arg-type]
         kw = {"mode": "lockstep", "session_exit": False, "idle_exit": 60.0, **cfg}
         self.node = Cia402Node(self.dbus, Cia402Config(NID, **kw))  # type: ignore[arg-type]
         if tmp is not None:
@@ -726,3 +727,59 @@ def test_an_idle_drive_exits_with_its_summary(tmp_path: Path) -> None:
     s = json.loads((tmp_path / "s.json").read_text())
     assert s["end_reason"] == "no frame for 0.5 s" and s["ticks"] == 0
     assert s["tx"]["BOOTUP"] == 1
+
+
+# ------------------------------------------------------------------ receive errors (issue 15)
+
+from tests.udp_datagram import dlc10_datagram, send_datagram, udp_settings  # noqa: E402
+
+
+def test_a_malformed_datagram_is_counted_and_the_drive_serves_on() -> None:
+    """A "frame" of DLC 10 on the udp bus (python-can raises out of recv; before the fix
+    the node died of it with a traceback): one rejected RecvError, and the drive still
+    answers an SDO read after it. (The test's raw client sees the datagram too.)"""
+    settings = udp_settings()
+    dbus, bus = can.Bus(**settings), can.Bus(**settings)  # type: ignore[arg-type]
+    node = Cia402Node(dbus, Cia402Config(NID, mode="lockstep", session_exit=False,
+                                         idle_exit=10.0))
+    thread = threading.Thread(target=node.run, kwargs={"gc_pause": False}, daemon=True)
+    thread.start()
+
+    def answer(can_id: int, timeout: float = 5.0) -> can.Message:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            try:
+                msg = bus.recv(0.1)
+            except can.CanOperationError:
+                continue  # the datagram, as this client receives it
+            if msg is not None and msg.arbitration_id == can_id:
+                return msg
+        raise AssertionError(f"no frame 0x{can_id:03X}")
+
+    try:
+        answer(cob.heartbeat_id(NID))  # the boot-up
+        send_datagram(settings, dlc10_datagram())
+        bus.send(can.Message(arbitration_id=cob.SDO_RX_BASE + NID, is_extended_id=False,
+                             data=bytes((0x40, 0x00, 0x10, 0, 0, 0, 0, 0))))  # read 0x1000
+        reply = answer(cob.SDO_TX_BASE + NID)
+        assert reply.data[0] == 0x43 and int.from_bytes(reply.data[4:8], "little") & \
+            0xFFFF == 402
+        assert node.rx.stats.rejected == {"RecvError": 1}
+    finally:
+        node.stop_requested = True
+        thread.join(10)
+        bus.shutdown()
+        dbus.shutdown()
+    assert node.end_reason == "stop requested" and node.exit_code() == 0
+
+
+def test_a_bus_that_keeps_failing_ends_the_drive_faulted(rig: Rig) -> None:
+    """recv raising on every call (the bus shut down under the node): the node ends with
+    an end reason naming the error, exit 1, no traceback."""
+    rig.walk()
+    rig.dbus.shutdown()
+    rig.thread.join(10)
+    assert not rig.thread.is_alive()
+    assert rig.node.end_reason.startswith("the bus failed"), rig.node.end_reason
+    assert "Cannot operate on a closed bus" in rig.node.end_reason
+    assert rig.node.exit_code() == 1
