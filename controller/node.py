@@ -327,6 +327,10 @@ class ControllerNode:
             finally:
                 self.mode = frames.Mode.SAFE_STOP
                 self.drive.close(self)
+                reason = self.drive.take_peer_fault()  # an EMCY during the shutdown
+                if reason is not None and not self.latched:
+                    self.latch(frames.Fault.PEER_FAULT, reason)
+                    self.mode = frames.Mode.SAFE_STOP
 
     def _run(self) -> None:
         t0 = time.monotonic()

@@ -100,7 +100,8 @@ class Cia402Drive:
         self.network: Any = None
         self.syncs = 0  # SYNCs of the session so far
         self.last_counter: int | None = None
-        self.sync_counter = 0  # the next counter the master sends (lockstep)
+        self.sync_counter = 0  # the counter the master sent last (lockstep)
+        self._echoed = False  # the echo of that SYNC came back (udp)
         self.tick0_sync: int | None = None  # the SYNC of tick 0
         self.cycle: _Cycle | None = None
         self.controlword = Command.DISABLE_VOLTAGE.word
@@ -174,7 +175,7 @@ class Cia402Drive:
                 if not self.s.lockstep:
                     self._on_sync(cob.decode_sync(data), msg)
                 else:
-                    self._stats.ignored_own += 1  # our own SYNC (the udp transport echoes)
+                    self._on_lockstep_sync(cob.decode_sync(data))
                 return None
             if cfg is not None and can_id == cfg.tpdo1_id:
                 return self._on_tpdo(1, cfg.tpdo1.decode(data), msg, rx_ns)
@@ -294,6 +295,7 @@ class Cia402Drive:
         if overflow:
             self.sync_counter = self.sync_counter % overflow + 1
             counter = self.sync_counter
+        self._echoed = False
         self._send(cob.SYNC_ID, cob.sync_data(counter), "SYNC")
         self._new_cycle(1, now_ns())
 
@@ -305,17 +307,41 @@ class Cia402Drive:
             log.warning("controller: rejected %s [%s]", detail, reason)
 
     def _on_sync(self, counter: int | None, msg: can.Message) -> None:
-        self._stats.accepted += 1
-        step = 1
+        """A SYNC on the bus: the master's own (its periodic source) starts a cycle. The
+        master knows the counter it sends next, so any other counter (a second SYNC
+        producer, SYNCs of ours lost) is a named fault and never moves the tick."""
         overflow = self.cfg.sync_overflow if self.cfg else 0
-        if counter is not None and self.last_counter is not None and overflow:
-            step = (counter - self.last_counter) % overflow or overflow
-            if step > 1:
-                self._stats.lost += step - 1
-                self._stats.skips += 1
+        if overflow:
+            expected = self.last_counter % overflow + 1 if self.last_counter is not None \
+                else 1
+            if counter != expected:
+                self._foreign_sync(counter, expected)
+                return
+        self._stats.accepted += 1
         self.last_counter = counter
         kernel = self.clock.to_mono_ns(msg.timestamp) if msg.timestamp else now_ns()
-        self._new_cycle(step, kernel)
+        self._new_cycle(1, kernel)
+
+    def _on_lockstep_sync(self, counter: int | None) -> None:
+        """Lockstep: the master sends every SYNC itself, so the only SYNC it may see is
+        the echo of the one it sent last (the udp transport echoes); any other counter is
+        a SYNC the master did not send."""
+        overflow = self.cfg.sync_overflow if self.cfg else 0
+        if not overflow or (counter == self.sync_counter and not self._echoed):
+            self._echoed = True
+            self._stats.ignored_own += 1
+            return
+        self._foreign_sync(counter, None)
+
+    def _foreign_sync(self, counter: int | None, expected: int | None) -> None:
+        self._reject("ForeignSync", f"SYNC with counter {counter}"
+                     + (f", the master's next is {expected}" if expected is not None else
+                        f", the master sent {self.sync_counter} last"))
+        if not self.session_over:
+            self._peer(f"a SYNC the master did not send (counter {counter}"
+                       + (f", expected {expected}" if expected is not None else "")
+                       + "): a second SYNC producer on the bus, or the master's own SYNCs "
+                       "lost; the cycle is no longer the master's")
 
     def _new_cycle(self, step: int, kernel_ns: int) -> None:
         c = self.cycle
@@ -472,6 +498,12 @@ class Cia402Drive:
         self._receive_until(lambda: self.state is not State.OPERATION_ENABLED, wait)
         log.info("controller: drive statusword 0x%04X (%s) after disable operation",
                  self.statusword or 0, self.state.label if self.state else "no state")
+        if self.state is State.OPERATION_ENABLED:
+            log.error("controller: the drive is still in OPERATION ENABLED %.0f ms after "
+                      "disable operation (another master's RPDO?)", wait * 1e3)
+            self._peer(f"the drive stayed in OPERATION ENABLED {wait * 1e3:.0f} ms after "
+                       "disable operation (statusword "
+                       f"0x{self.statusword or 0:04X}): another RPDO on the bus?")
         self._send_nmt(cob.NmtCommand.ENTER_PRE_OPERATIONAL)
         if self.sync_task is not None:
             self.sync_task.stop()

@@ -1,0 +1,127 @@
+"""The CiA 402 master (`controller.drives.cia402` under `controller.node`) against the
+emulated drive (`plant_emulator.cia402_node`) on python-can's virtual bus, in this process
+(the drive's loop in a thread), with a raw python-can client on the same bus as the third
+party of issue 15: a foreign SYNC, a conflicting RPDO, a torque limit lifted by SDO, an
+EMCY during the end-of-run shutdown. Each run is 1-2 s."""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+from collections.abc import Callable
+
+import can
+import pytest
+
+from controller.bus import cia402, cob, eds
+from controller.bus.cia402 import State
+from controller.drives.canopen_setup import Cia402Settings
+from controller.drives.cia402 import Cia402Drive
+from controller.fixed.registry import ControlSpec
+from controller.node import ControllerNode, Limits, NodeConfig
+from plant_emulator.cia402_drive import Cia402Config
+from plant_emulator.cia402_node import Cia402Node
+
+NID = 5
+
+
+class Bench:
+    """Master and drive on one virtual channel, and a probe (the third party)."""
+
+    def __init__(self, lockstep: bool = True, rate_hz: float = 100.0, ticks: int = 150,
+                 **settings: object) -> None:
+        channel = f"master-{uuid.uuid4().hex}"
+        self.dbus = can.Bus(interface="virtual", channel=channel)
+        self.mbus = can.Bus(interface="virtual", channel=channel,
+                            receive_own_messages=not lockstep)  # it counts its own SYNCs
+        self.probe = can.Bus(interface="virtual", channel=channel)
+        self.drive = Cia402Node(self.dbus, Cia402Config(
+            NID, mode="lockstep" if lockstep else "realtime", idle_exit=10.0))
+        self.drive_thread = threading.Thread(target=self.drive.run,
+                                             kwargs={"gc_pause": False}, daemon=True)
+        s = Cia402Settings(NID, lockstep=lockstep, **settings)  # type: ignore[arg-type]
+        od = s.object_dictionary()
+        limits = Limits(100.0)
+        scaling = s.axis_scaling(od, limits.force)
+        spec = ControlSpec("ramp", "pid", rate_hz)
+        self.master = Cia402Drive(self.mbus, s, round(1e9 / rate_hz), scaling, od)
+        self.node = ControllerNode(self.mbus, NodeConfig(
+            spec, ticks, stale_cycles=50, limits=limits, idle_exit=10.0,
+            wall_clock_ticks=not lockstep), self.master)
+        self.ticks: list[int] = []
+        orig = self.node._on_sample
+
+        def on_sample(sample, orig=orig):  # type: ignore[no-untyped-def]
+            self.ticks.append(sample.tick)
+            orig(sample)
+
+        self.node._on_sample = on_sample  # type: ignore[method-assign]
+
+    def at_tick(self, tick: int, action: Callable[[], None]) -> threading.Thread:
+        """Run `action` (from another thread) once the controller has reached `tick`."""
+        def wait() -> None:
+            end = time.monotonic() + 20
+            while (self.node.tick is None or self.node.tick < tick) and \
+                    time.monotonic() < end and not self.node.done:
+                time.sleep(0.0005)
+            action()
+
+        t = threading.Thread(target=wait, daemon=True)
+        t.start()
+        return t
+
+    def send(self, can_id: int, data: bytes) -> None:
+        self.probe.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+
+    def run(self) -> None:
+        self.drive_thread.start()
+        try:
+            self.node.run()
+        finally:
+            self.drive_thread.join(15)
+            assert not self.drive_thread.is_alive(), "the drive did not end"
+            for bus in (self.mbus, self.dbus, self.probe):
+                bus.shutdown()
+
+    def reasons(self) -> list[str]:
+        return [f"{e.fault}: {e.reason}" for e in self.node.fault_events]
+
+    def assert_tick_never_jumped(self) -> None:
+        assert self.ticks == list(range(len(self.ticks))), self.ticks
+
+    def assert_drive_safe(self) -> None:
+        d = self.drive.drive
+        assert d.state is not State.OPERATION_ENABLED and d.torque == 0, d.state
+
+
+@pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
+def test_a_foreign_sync_latches_a_named_fault_and_the_tick_never_jumps(
+        lockstep: bool) -> None:
+    """The probe of issue 15 item 1: one SYNC with counter 7 that the master did not
+    send. Before: the tick jumped (by 121 cycles in the probe), exit 0."""
+    b = Bench(lockstep=lockstep)
+    b.at_tick(40, lambda: b.send(cob.SYNC_ID, cob.sync_data(7)))
+    b.run()
+    assert b.node.latched.name == "PEER_FAULT", b.reasons()
+    assert "a SYNC the master did not send (counter 7" in b.reasons()[0]
+    assert b.node.exit_code() == 1 and b.node.tick is not None and b.node.tick < 100
+    b.assert_tick_never_jumped()
+    b.assert_drive_safe()
+
+
+def test_an_emcy_during_the_end_of_run_shutdown_latches() -> None:
+    """The drive's EMCY arriving while the master shuts the session down after its last
+    tick (issue 15 item 1: logged as ERROR, never latched, exit 0)."""
+    b = Bench(ticks=30)
+    orig = b.master._shutdown
+
+    def shutdown(why: str) -> None:
+        b.send(cob.emcy_id(NID), cob.Emcy(cia402.ERR_HEARTBEAT, 0x11, bytes(5)).encode())
+        orig(why)
+
+    b.master._shutdown = shutdown  # type: ignore[method-assign]
+    b.run()
+    assert b.node.tick == 29
+    assert b.node.latched.name == "PEER_FAULT" and "EMCY 0x8130" in b.reasons()[0]
+    assert b.node.exit_code() == 1
