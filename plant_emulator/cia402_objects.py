@@ -45,10 +45,14 @@ RTR_NOT_ALLOWED, EXTENDED_FRAME = 1 << 30, 1 << 29
 TPDO_TYPES = frozenset(range(1, 241))
 RPDO_TYPES = frozenset(range(0, 241)) | {254, 255}
 ASYNC_TYPES = frozenset({254, 255})
-#: Objects whose change would alter the running loop: refused in OPERATION ENABLED.
+#: Objects whose change would alter the running loop or what the master configured to
+#: supervise it (the torque limit, the master-heartbeat watchdog, the fault reaction, the
+#: SYNC counter): refused in OPERATION ENABLED with 0x08000022, as drives that lock their
+#: parameters while enabled do, so a third party on the bus cannot lift them mid-run.
 FIXED_WHILE_ENABLED = frozenset({eds.CYCLE_PERIOD, eds.INTERPOLATION_PERIOD, eds.SYNC_COB_ID,
                                  eds.INCREMENTS_PER_M, eds.FORCE_PER_TORQUE,
-                                 eds.RATED_TORQUE})
+                                 eds.RATED_TORQUE, eds.MAX_TORQUE, eds.HEARTBEAT_CONSUMER,
+                                 eds.FAULT_REACTION_OPTION, eds.SYNC_OVERFLOW})
 #: Objects that must be >= 1 (counts, scale factors, the deceleration).
 POSITIVE = frozenset({eds.INCREMENTS_PER_M, eds.RATED_TORQUE, eds.QUICK_STOP_DECELERATION,
                       eds.RPDO_TIMEOUT_PERIODS, eds.SYNC_LOSS_PERIODS,

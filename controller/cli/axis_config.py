@@ -150,7 +150,8 @@ KEYS: dict[str, dict[str, Key]] = {
                "drive_heartbeat_timeout": Key("drive_heartbeat_timeout", _q("s")),
                "master_heartbeat": Key("master_heartbeat", _q("s")),
                "master_heartbeat_timeout": Key("master_heartbeat_timeout", _q("s")),
-               "rpdo_timeout_cycles": Key("rpdo_timeout_cycles", _INT)},
+               "rpdo_timeout_cycles": Key("rpdo_timeout_cycles", _INT),
+               "torque_tolerance": Key("torque_tolerance", _q("N"))},
 }
 #: Keys a unit suffix would make a known key ("force_limit_N"): a clearer error.
 _SUFFIXED = re.compile(r"^(.+?)_(m|mm|s|ms|hz|n|mnm|m_per_s)$", re.IGNORECASE)

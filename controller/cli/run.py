@@ -38,7 +38,7 @@ FILE_DEFAULTS: dict[str, Any] = {
     "force_limit": Limits.force, "x_min": Limits.x_min, "x_max": Limits.x_max,
     "v_max": Limits.v_max, "stale_cycles": 10, "drive_heartbeat": 0.1,
     "drive_heartbeat_timeout": 0.35, "master_heartbeat": 0.1,
-    "master_heartbeat_timeout": 0.35, "rpdo_timeout_cycles": 10,
+    "master_heartbeat_timeout": 0.35, "rpdo_timeout_cycles": 10, "torque_tolerance": 1.0,
 }
 
 
@@ -154,7 +154,8 @@ def _cia402_settings(a: argparse.Namespace) -> Any:
         ms(a.drive_heartbeat_timeout, "drive_heartbeat_timeout"),
         ms(a.master_heartbeat, "master_heartbeat"),
         ms(a.master_heartbeat_timeout, "master_heartbeat_timeout"),
-        a.rpdo_timeout_cycles, fault_reset=bool(a.fault_reset), lockstep=a.lockstep)
+        a.rpdo_timeout_cycles, fault_reset=bool(a.fault_reset), lockstep=a.lockstep,
+        torque_tolerance_n=a.torque_tolerance)
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -34,7 +34,9 @@ class Cia402Settings:
     drive produces every `drive_heartbeat_ms` (0x1017) and the master faults after
     `drive_heartbeat_timeout_ms` without one; the master produces every
     `master_heartbeat_ms` on 0x700 + master_id and the drive faults after
-    `master_heartbeat_timeout_ms` (its 0x1016). fault_reset: reset a drive found in FAULT
+    `master_heartbeat_timeout_ms` (its 0x1016). torque_tolerance_n: how far the torque
+    the drive reports (0x6077 in TPDO2) may be from the master's command before it is a
+    fault (another RPDO, a lifted 0x6072, a drive not following). fault_reset: reset a drive found in FAULT
     (else the run refuses to start). lockstep: the master sends each SYNC after its
     command (deterministic); else SYNC is periodic, timed by the interface (SocketCAN:
     the kernel's broadcast manager).
@@ -54,6 +56,7 @@ class Cia402Settings:
     lockstep: bool = False
     boot_timeout_s: float = 5.0
     step_timeout_s: float = 1.0  # per state-machine step and for 0x6061 to confirm
+    torque_tolerance_n: float = 1.0  # |torque actual 0x6077 - the command| allowed [N]
 
     def __post_init__(self) -> None:
         cob.check_node_id(self.node_id)
@@ -71,6 +74,9 @@ class Cia402Settings:
         if not 1 <= self.rpdo_timeout_periods <= 255:
             raise ValueError(f"rpdo_timeout_periods must be in 1..255, got "
                              f"{self.rpdo_timeout_periods!r}")
+        if not (math.isfinite(self.torque_tolerance_n) and self.torque_tolerance_n > 0):
+            raise ValueError(f"torque tolerance must be a finite force > 0 N, got "
+                             f"{self.torque_tolerance_n!r}")
         for name in ("boot_timeout_s", "step_timeout_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0 < value <= 60):

@@ -114,6 +114,9 @@ class Cia402Drive:
         self.shutdown_pending = False
         self.session_over = False
         self.tick: int | None = None
+        #: the torques [per mille] of the last two RPDOs: what the drive may apply now
+        self.sent_torque: list[int] = [0, 0]
+        self.torque_tol = settings.torque_tolerance_n / scaling.newton_per_permille
 
     # -------------------------------------------------------------- the protocol seam
 
@@ -202,6 +205,8 @@ class Cia402Drive:
 
     def command(self, tick: int, force: float) -> None:
         assert self.cfg is not None
+        if self.session_over:
+            return  # the session ended in this cycle (a fault seen in its feedback)
         word = Command.ENABLE_OPERATION.word if not self.shutdown_pending else \
             cia402.DISABLE_OPERATION.word
         self._send_rpdo(word, self.scaling.torque_permille(force))
@@ -266,6 +271,7 @@ class Cia402Drive:
     def _send_rpdo(self, controlword: int, torque: int) -> None:
         assert self.cfg is not None
         self.controlword = controlword
+        self.sent_torque = [self.sent_torque[1], torque]
         self._send(self.cfg.rpdo_id, self.cfg.rpdo.encode(controlword, torque), "RPDO1")
 
     def _send_nmt(self, command: cob.NmtCommand) -> None:
@@ -372,11 +378,26 @@ class Cia402Drive:
         if self.tick0_sync is None:
             return None  # still walking (`_walk` reads the cycle)
         assert c.position is not None
+        self._check_torque(c.torque)
         tick = c.sync - self.tick0_sync
         self.tick = tick
         kernel = self.clock.to_mono_ns(msg.timestamp) if msg.timestamp else rx_ns
         return Sample(tick, self.scaling.metres(c.position), self.scaling.metres(c.velocity),
                       rx_ns, kernel)
+
+    def _check_torque(self, actual: int) -> None:
+        """What the drive applies (torque actual 0x6077, sampled at this SYNC) must be the
+        master's command (the RPDO before this SYNC, or the one before it if that came
+        late) within the axis file's tolerance: else another RPDO, a lifted 0x6072 or a
+        drive not following is driving the axis."""
+        if self.session_over or self.state is not State.OPERATION_ENABLED:
+            return
+        if all(abs(actual - sent) > self.torque_tol for sent in self.sent_torque):
+            npp = self.scaling.newton_per_permille
+            self._peer(f"the drive applies {actual * npp:.2f} N (0x6077 = {actual} per "
+                       f"mille), the master commanded {self.sent_torque[1] * npp:.2f} N "
+                       f"(tolerance {self.s.torque_tolerance_n:g} N): another RPDO on the "
+                       "bus, or the drive's torque limit changed?")
 
     def _on_statusword(self, word: int) -> None:
         state = cia402.state_of(word)
@@ -388,6 +409,11 @@ class Cia402Drive:
                 state is not State.OPERATION_ENABLED:
             self._peer(f"the drive left OPERATION ENABLED: statusword 0x{word:04X} "
                        f"({state.label if state else 'no state'})")
+        elif self.tick0_sync is not None and not self.session_over and \
+                word & cia402.Sw.INTERNAL_LIMIT:
+            self._peer(f"the drive reports an internal limit active (statusword "
+                       f"0x{word:04X}, bit 11): it does not apply the master's command "
+                       "(the master never commands beyond 0x6072)")
 
     def _on_emcy(self, e: cob.Emcy) -> None:
         self._stats.accepted += 1

@@ -783,3 +783,20 @@ def test_a_bus_that_keeps_failing_ends_the_drive_faulted(rig: Rig) -> None:
     assert rig.node.end_reason.startswith("the bus failed"), rig.node.end_reason
     assert "Cannot operate on a closed bus" in rig.node.end_reason
     assert rig.node.exit_code() == 1
+
+
+@pytest.mark.parametrize(("index", "sub", "value"), [
+    (eds.MAX_TORQUE, 0, 32767), (eds.HEARTBEAT_CONSUMER, 1, 0),
+    (eds.FAULT_REACTION_OPTION, 0, 0), (eds.SYNC_OVERFLOW, 0, 100)])
+def test_supervision_objects_are_locked_in_operation_enabled(
+        rig: Rig, index: int, sub: int, value: int) -> None:
+    """Issue 15 item 2: a third party's SDO write of the torque limit, the master-heartbeat
+    watchdog, the fault reaction or the SYNC overflow in OPERATION ENABLED was accepted;
+    now SDO abort 0x08000022 (device state), the value unchanged; accepted again once the
+    drive is no longer enabled."""
+    rig.walk()
+    before = rig.sdo(index, sub).raw
+    assert rig.abort_of(index, sub, value) == 0x0800_0022
+    assert rig.sdo(index, sub).raw == before
+    rig.step(0x07)  # disable operation: SWITCHED ON
+    assert rig.abort_of(index, sub, value) is None

@@ -125,3 +125,66 @@ def test_an_emcy_during_the_end_of_run_shutdown_latches() -> None:
     assert b.node.tick == 29
     assert b.node.latched.name == "PEER_FAULT" and "EMCY 0x8130" in b.reasons()[0]
     assert b.node.exit_code() == 1
+
+
+def _before_sync_at(b: Bench, tick: int, action: Callable[[], None]) -> None:
+    """Run `action` just before the master's lockstep SYNC that follows its command of
+    `tick` (so a frame the probe sends lands between that command and the SYNC)."""
+    orig = b.master._send_sync
+    done: list[bool] = []
+
+    def send_sync() -> None:
+        if b.node.tick == tick and not done:
+            done.append(True)
+            action()
+        orig()
+
+    b.master._send_sync = send_sync  # type: ignore[method-assign]
+
+
+@pytest.mark.parametrize(("permille", "named"), [
+    (30000, "internal limit active"),  # beyond 0x6072: the drive clamps and says so
+    (-5000, "the drive applies -50.00 N"),  # inside 0x6072: only torque actual shows it
+])
+def test_a_conflicting_rpdo_latches_from_what_the_drive_applies(
+        permille: int, named: str) -> None:
+    """Issue 15 item 2: a third party's RPDO1 (controlword 0x0F) between the master's
+    command and the SYNC. Before: nothing checked the torque the drive applied (the
+    master latched only on LIMIT_VELOCITY, 2 ticks later, or never)."""
+    b = Bench()
+    _before_sync_at(b, 40, lambda: b.send(cob.rpdo_id(1, NID),
+                                          b.master.cfg.rpdo.encode(0x0F, permille)))
+    b.run()
+    assert b.node.latched.name == "PEER_FAULT", b.reasons()
+    assert named in b.reasons()[0], b.reasons()
+    assert b.node.fault_events[0].tick in (40, 41)  # within the cycle it happened in
+    assert b.node.exit_code() == 1
+    b.assert_tick_never_jumped()
+    b.assert_drive_safe()
+
+
+def test_the_torque_limit_cannot_be_lifted_mid_run() -> None:
+    """The probe's SDO write of 0x6072 = 32767 in OPERATION ENABLED: refused with SDO
+    abort 0x08000022 (the drive locks what the master configured); 0x6072 reads back the
+    master's value; the run completes unfaulted."""
+    b = Bench(ticks=60)
+    answers: list[bytes] = []
+
+    def write_limit() -> None:
+        b.send(cob.SDO_RX_BASE + NID, bytes((0x2B, 0x72, 0x60, 0, 0xFF, 0x7F, 0, 0)))
+
+    b.at_tick(30, write_limit)
+    orig = b.master.on_frame
+
+    def on_frame(msg, rx_ns, orig=orig):  # type: ignore[no-untyped-def]
+        if msg.arbitration_id == cob.SDO_TX_BASE + NID:
+            answers.append(bytes(msg.data))
+        return orig(msg, rx_ns)
+
+    b.master.on_frame = on_frame  # type: ignore[method-assign]
+    b.run()
+    assert answers and answers[0][0] == 0x80, answers
+    assert int.from_bytes(answers[0][4:8], "little") == 0x0800_0022
+    assert b.drive.drive.scaling.max_torque_permille == b.master.scaling.max_torque_permille
+    assert b.drive.drive.objects.get(eds.MAX_TORQUE) == b.master.scaling.max_torque_permille
+    assert not b.node.latched and b.node.exit_code() == 0
