@@ -37,9 +37,9 @@ class Cia402Settings:
     `master_heartbeat_timeout_ms` (its 0x1016). torque_tolerance_n: how far the torque
     the drive reports (0x6077 in TPDO2) may be from the master's command before it is a
     fault (another RPDO, a lifted 0x6072, a drive not following). fault_reset: reset a
-    drive found in FAULT (else the run refuses to start). lockstep: the master sends each SYNC after its
-    command (deterministic); else SYNC is periodic, timed by the interface (SocketCAN:
-    the kernel's broadcast manager).
+    drive found in FAULT (else the run refuses to start). lockstep: the master sends
+    each SYNC after its command (deterministic); else SYNC is periodic, timed by the
+    interface (SocketCAN: the kernel's broadcast manager).
     """
 
     node_id: int
