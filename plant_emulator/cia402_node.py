@@ -25,6 +25,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -38,7 +39,7 @@ from controller.bus.frames import Mode
 from controller.bus.receiver import RxStats, recv_error_text
 from controller.runtime.process import Stop, cpu_times
 from controller.runtime.records import RecordStream, write_json
-from controller.runtime.timing import ClockMap, gc_paused, latency_stats, now_ns
+from controller.runtime.timing import ClockMap, LatencyAccumulator, gc_paused, now_ns
 from plant_emulator.canopen_slave import EmcyEvent, NmtEvent
 from plant_emulator.cia402_drive import RECORD_COLUMNS, Cia402Config, Cia402Drive, StateEvent
 from plant_emulator.cia402_objects import PdoChannel
@@ -50,6 +51,9 @@ SDO_COMMANDS = frozenset(range(7))  # client command specifiers 0..6 (CiA 301)
 END_QUIET_S = 1.0  # after the record is complete: no SYNC this long ends the node
 BUS_FAIL_S = 1.0  # receive errors this long without a frame between: the bus is gone
 MAX_WAIT_S = 0.1
+#: The newest record rows kept in memory (tests, a post-mortem look); the record on disk
+#: has them all and the summary's statistics are streamed, so memory stays flat.
+ROWS_KEPT = 1024
 
 
 @dataclass(frozen=True)
@@ -125,7 +129,13 @@ class Cia402Node:
         # the heartbeat producer is the bus's periodic send (none for the warm-up)
         self.drive = Cia402Drive(cfg, self._send, bus if heartbeat else None, self.log, od)
         self.clock = ClockMap()
-        self.rows: list[tuple[Any, ...]] = []
+        self.rows: deque[tuple[Any, ...]] = deque(maxlen=ROWS_KEPT)
+        self.ticks = 0  # record rows produced
+        self.compute = LatencyAccumulator()
+        self.lateness = LatencyAccumulator()
+        self.rtt = LatencyAccumulator()
+        self.fb_tx: dict[int, int] = {}  # tick -> TPDO send instant, the newest 256 ticks
+        self.in_time = 0
         self.record: RecordStream | None = None
         self.cap: int | None = None
         self.misses = 0
@@ -288,9 +298,19 @@ class Cia402Node:
         d = self.drive
         if self.cap is None and self.cfg.duration is not None:
             self.cap = round(self.cfg.duration / d.dt)
-        if self.cap is not None and len(self.rows) >= self.cap:
+        if self.cap is not None and self.ticks >= self.cap:
             return
         self.rows.append(row)
+        self.ticks += 1
+        tick, cmd_tick, cmd_rx = row[0], row[7], row[14]
+        self.compute.add(row[13])
+        self.lateness.add(row[11])
+        self.fb_tx[tick] = row[12]
+        self.fb_tx.pop(tick - 256, None)
+        if cmd_rx >= 0 and cmd_tick in self.fb_tx:
+            self.rtt.add(cmd_rx - self.fb_tx[cmd_tick])
+        if not row[8]:
+            self.in_time += 1
         if row[8] and row[9] == Mode.RUN:  # late in OPERATION ENABLED: a deadline miss
             self.misses += 1
             if len(self.late_ticks) < 1000:
@@ -310,7 +330,7 @@ class Cia402Node:
         return min(MAX_WAIT_S, max(0.0, (min(due) - now) / 1e9))
 
     def _record_complete(self) -> bool:
-        return self.cap is not None and len(self.rows) >= self.cap
+        return self.cap is not None and self.ticks >= self.cap
 
     def _end(self, now: int) -> str:
         d = self.drive
@@ -380,7 +400,7 @@ class Cia402Node:
         except Stop:
             self.stopped_early = True
             self.end_reason = "stopped by signal"
-            self.log.warning("drive: stopped by signal after %d ticks", len(self.rows))
+            self.log.warning("drive: stopped by signal after %d ticks", self.ticks)
         finally:
             self.loop_s = time.monotonic() - t0
             self.drive.node.nmt.stop_heartbeat()
@@ -423,11 +443,6 @@ class Cia402Node:
 
     def summary(self) -> Cia402Summary:
         d = self.drive
-        cols = list(zip(*self.rows, strict=True)) if self.rows else [[]] * len(RECORD_COLUMNS)
-        col = dict(zip(RECORD_COLUMNS, cols, strict=True))
-        fb_tx = {k: f for k, f in zip(col["tick"], col["fb_tx_ns"], strict=True)}
-        rtt = [r - fb_tx[c] for r, c in zip(col["cmd_rx_ns"], col["cmd_tick"], strict=True)
-               if r >= 0 and c in fb_tx]
         user, sys_ = cpu_times()
         sto = StoEvent(*d.first_fault) if d.first_fault is not None else None
         tx = dict(d.tx_counts)
@@ -436,12 +451,12 @@ class Cia402Node:
         return Cia402Summary(
             node="drive", rate_hz=1.0 / d.dt, stopped_early=self.stopped_early,
             final_mode=d.mode.name, rx=self.rx.stats, tx=tx,
-            compute_us=latency_stats(col["compute_ns"]), cpu_user_s=user, cpu_sys_s=sys_,
+            compute_us=self.compute.stats(), cpu_user_s=user, cpu_sys_s=sys_,
             loop_s=self.loop_s, wall_s=time.monotonic() - self.t_start,
-            mode=self.cfg.mode, ticks=len(self.rows), ticks_planned=self.cap or 0,
+            mode=self.cfg.mode, ticks=self.ticks, ticks_planned=self.cap or 0,
             deadline_misses=self.misses, late_ticks=list(self.late_ticks), sto=sto,
-            wakeup_lateness_us=latency_stats(col["lateness_ns"]), rtt_us=latency_stats(rtt),
-            commands_in_time=sum(1 for late in col["late"] if not late),
+            wakeup_lateness_us=self.lateness.stats(), rtt_us=self.rtt.stats(),
+            commands_in_time=self.in_time,
             node_id=self.cfg.node_id, period_s=d.dt, final_state=d.state.label,
             final_nmt=d.nmt.name, end_reason=self.end_reason,
             faults=sum(1 for e in d.emcy if e.code), emcy=list(d.emcy),

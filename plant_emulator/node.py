@@ -30,6 +30,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -45,10 +46,10 @@ from controller.runtime.process import Stop, cpu_times
 from controller.runtime.records import RecordStream, write_json
 from controller.runtime.timing import (
     ClockMap,
+    LatencyAccumulator,
     LatencyStats,
     Schedule,
     gc_paused,
-    latency_stats,
     now_ns,
     wait_until,
 )
@@ -58,6 +59,9 @@ from plant_emulator.stepper import Plant, PlantState
 log = logging.getLogger("drive")
 
 Mode = Literal["realtime", "lockstep"]
+#: The newest record rows kept in memory (tests, a post-mortem look); the record on disk
+#: has them all and the summary's statistics are streamed, so memory stays flat.
+ROWS_KEPT = 1024
 
 RECORD_COLUMNS = ("tick", "t", "x", "v", "z", "u_applied", "F", "cmd_tick", "late", "mode",
                   "wake_ns", "lateness_ns", "fb_tx_ns", "compute_ns", "cmd_rx_ns")
@@ -259,7 +263,12 @@ class DriveNode:
         self.bus, self.cfg = bus, cfg
         self.drive = Drive(cfg)
         self.plant = Plant(cfg.plant)
-        self.rows: list[tuple[object, ...]] = []
+        self.rows: deque[tuple[object, ...]] = deque(maxlen=ROWS_KEPT)
+        self.ticks = 0  # record rows produced (the record on disk has them all)
+        self.compute = LatencyAccumulator()
+        self.lateness = LatencyAccumulator()
+        self.rtt = LatencyAccumulator()
+        self.in_time = 0
         self.record: RecordStream | None = None
         self.tx_counts = {"FEEDBACK": 0, "DRIVE_STATUS": 0}
         self.status_alive = 0
@@ -358,6 +367,12 @@ class DriveNode:
                 row = (k, s.t, s.x, s.v, s.z, force, friction, cmd_tick, int(late),
                        int(self.drive.mode), wake, lateness, fb_tx, fb_tx - wake, rx_ns)
                 self.rows.append(row)
+                self.ticks += 1
+                self.compute.add(fb_tx - wake)
+                self.lateness.add(lateness)
+                if rx_ns >= 0:
+                    self.in_time += 1
+                    self.rtt.add(rx_ns - fb_tx)
                 s = self.plant.advance(s, force, dt)
                 if k + 1 < n:
                     wake = next_wake
@@ -369,7 +384,7 @@ class DriveNode:
                     self.record.pump()
         except Stop:
             self.stopped_early = True
-            log.warning("drive: stopped by signal after %d of %d ticks", len(self.rows), n)
+            log.warning("drive: stopped by signal after %d of %d ticks", self.ticks, n)
         finally:
             self.loop_s = time.monotonic() - t0
 
@@ -387,20 +402,16 @@ class DriveNode:
     # ---------------------------------------------------------------- outputs
 
     def summary(self) -> DriveSummary:
-        cols = list(zip(*self.rows, strict=True)) if self.rows else [[]] * len(RECORD_COLUMNS)
-        col = dict(zip(RECORD_COLUMNS, cols, strict=True))
-        rx_ns = [r for r in col["cmd_rx_ns"] if r >= 0]
-        rtt = [r - f for r, f in zip(col["cmd_rx_ns"], col["fb_tx_ns"], strict=True) if r >= 0]
         user, sys_ = cpu_times()
         return DriveSummary(
             node="drive", rate_hz=self.cfg.rate_hz, stopped_early=self.stopped_early,
             final_mode=self.drive.mode.name, rx=self.drive.rx.stats, tx=dict(self.tx_counts),
-            compute_us=latency_stats(col["compute_ns"]), cpu_user_s=user, cpu_sys_s=sys_,
+            compute_us=self.compute.stats(), cpu_user_s=user, cpu_sys_s=sys_,
             loop_s=self.loop_s, wall_s=time.monotonic() - self.t_start,
-            mode=self.cfg.mode, ticks=len(self.rows), ticks_planned=self.cfg.n_ticks,
+            mode=self.cfg.mode, ticks=self.ticks, ticks_planned=self.cfg.n_ticks,
             deadline_misses=self.misses, late_ticks=list(self.late_ticks),
-            sto=self.drive.sto_event, wakeup_lateness_us=latency_stats(col["lateness_ns"]),
-            rtt_us=latency_stats(rtt), commands_in_time=len(rx_ns))
+            sto=self.drive.sto_event, wakeup_lateness_us=self.lateness.stats(),
+            rtt_us=self.rtt.stats(), commands_in_time=self.in_time)
 
     def finish(self, summary: Path | None) -> None:
         """Close the record (complete), write the summary, log the receive statistics."""

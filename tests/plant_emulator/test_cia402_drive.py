@@ -446,7 +446,7 @@ def test_the_target_acts_one_period_later(rig: Rig) -> None:
     rig.walk()
     targets = [120, -340, 0, 77, 1000, -5000, 6000]  # 6000 > 0x6072: limited to 5000
     outs = [rig.step(0x0F, t) for t in targets]
-    rows = rig.node.rows[1:]
+    rows = list(rig.node.rows)[1:]
     for k, (t, out, row) in enumerate(zip(targets, outs, rows, strict=True), start=1):
         applied = max(-5000, min(5000, t))
         assert out["TPDO2"][1] == applied
@@ -590,7 +590,7 @@ def test_quick_stop_per_option_code(rig: Rig, option: int, end: State) -> None:
         rig.step(0x0F, 1000)
     n = len(rig.node.rows)
     outs = [rig.step(0x02) for _ in range(300)]
-    ramp = rig.node.rows[n:]
+    ramp = list(rig.node.rows)[n:]
     states = [_tpdo_state(o) for o in outs]
     if option == 0:
         assert states[0] is State.SWITCH_ON_DISABLED and ramp[0][COL["u_applied"]] == 0.0
