@@ -31,6 +31,7 @@ drive faulted, is the re-arm.
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -58,6 +59,67 @@ def wire_of(scaling: AxisScaling) -> WireRange:
     top = cia402.INT32_MAX / scaling.increments_per_m
     return WireRange(top, top, scaling.max_force_n,
                      "0x6064 / 0x606C (int32 increments) / 0x6071 up to 0x6072")
+
+
+class SyncThread:
+    """The master's periodic SYNC where the interface has no kernel timer (SocketCAN's
+    broadcast manager keeps time by itself): a thread on absolute deadlines t0 + n dt that
+    never releases a burst. python-can's thread-timed `send_periodic` catches up on every
+    SYNC it missed (after a 2 s SIGSTOP it sent 201 within 20 ms, and the drive ran its
+    plant 200 ticks); this one, waking a period or more late, skips the SYNCs it missed
+    (the counter goes on with the next one sent, so the drive sees no gap: a real drive
+    would have held the torque) and records the stall; one longer than `tolerated_s` is
+    reported in `stall_s` (the master latches it)."""
+
+    def __init__(self, bus: can.BusABC, period_s: float, overflow: int,
+                 tolerated_s: float) -> None:
+        self.bus, self.dt, self.overflow, self.tolerated = bus, period_s, overflow, tolerated_s
+        self.sent = 0
+        self.skipped = 0
+        self.max_late_s = 0.0
+        self.stall_s: float | None = None  # the first stall beyond `tolerated_s`
+        self.error: str | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="sync", daemon=True)
+
+    def start(self) -> SyncThread:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(1.0)
+
+    def _run(self) -> None:
+        counter, n = 0, 0
+        t0 = time.perf_counter()
+        while not self._stop.is_set():
+            due = t0 + n * self.dt
+            wait = due - time.perf_counter()
+            if wait > 0 and self._stop.wait(wait):
+                return
+            late = time.perf_counter() - due
+            self.max_late_s = max(self.max_late_s, late)
+            if late >= self.dt:  # woke a period or more late: skip, never catch up
+                missed = int(late // self.dt)
+                self.skipped += missed
+                n += missed
+                if late > self.tolerated and self.stall_s is None:
+                    self.stall_s = late
+            if self.overflow:
+                counter = counter % self.overflow + 1
+            try:
+                self.bus.send(can.Message(arbitration_id=cob.SYNC_ID, is_extended_id=False,
+                                          data=cob.sync_data(counter if self.overflow
+                                                             else None)))
+            except (can.CanError, OSError) as exc:
+                self.error = str(exc)
+                if self.stall_s is None:
+                    log.error("controller: cannot send SYNC: %s", exc)
+            else:
+                self.sent += 1
+            n += 1
 
 
 @dataclass
@@ -96,6 +158,7 @@ class Cia402Drive:
         self._stats = RxStats()
         self._tx = {"RPDO1": 0, "SYNC": 0, "NMT": 0}
         self.sync_task: Any = None
+        self.sync_thread: SyncThread | None = None  # kept after the stop (summary)
         self.heartbeat_task: Any = None
         self.network: Any = None
         self.syncs = 0  # SYNCs of the session so far
@@ -176,6 +239,7 @@ class Cia402Drive:
         try:
             if can_id == cob.SYNC_ID:
                 if not self.s.lockstep:
+                    self._check_sync_thread()
                     self._on_sync(cob.decode_sync(data), msg)
                 else:
                     self._on_lockstep_sync(cob.decode_sync(data))
@@ -220,9 +284,22 @@ class Cia402Drive:
     def next_timer_ns(self, now: int, node: NodeState) -> int | None:
         if self.last_heartbeat_ns is None or self.session_over:
             return None
+        if isinstance(self.sync_task, SyncThread):  # its stall flag is read every period
+            return min(now + self.period_ns, self.last_heartbeat_ns
+                       + self.s.drive_heartbeat_timeout_ms * 1_000_000)
         return self.last_heartbeat_ns + self.s.drive_heartbeat_timeout_ms * 1_000_000
 
+    def _check_sync_thread(self) -> None:
+        task = self.sync_task
+        stall = getattr(task, "stall_s", None)
+        if stall is not None and not self.session_over:
+            self._peer(f"the master's SYNC thread stalled for {stall * 1e3:.0f} ms (more "
+                       f"than the {self.s.rpdo_timeout_periods} periods the drive's RPDO "
+                       f"timeout tolerates); {task.skipped} SYNC(s) skipped, none sent as "
+                       "a burst")
+
     def on_timer(self, now: int, node: NodeState) -> None:
+        self._check_sync_thread()
         if (self.last_heartbeat_ns is not None and not self.session_over
                 and now - self.last_heartbeat_ns > self.s.drive_heartbeat_timeout_ms * 1e6):
             self._peer(f"no heartbeat from the drive for "
@@ -292,7 +369,14 @@ class Cia402Drive:
                         is_extended_id=False), self.s.master_heartbeat_ms / 1e3)
 
     def _start_sync(self) -> None:
-        self.sync_task = self.bus.send_periodic(self._sync_frames(), self.dt)
+        """SocketCAN: the kernel's broadcast manager; elsewhere `SyncThread` (no bursts;
+        a stall of more periods than the drive's RPDO timeout is a fault)."""
+        if type(self.bus).__name__ == "SocketcanBus":
+            self.sync_task = self.bus.send_periodic(self._sync_frames(), self.dt)
+        else:
+            overflow = self.cfg.sync_overflow if self.cfg else 0
+            self.sync_task = self.sync_thread = SyncThread(
+                self.bus, self.dt, overflow, self.s.rpdo_timeout_periods * self.dt).start()
 
     def _send_sync(self) -> None:
         """Lockstep: one SYNC now (with the next counter); a new cycle begins."""
@@ -559,5 +643,6 @@ def summary_extra(drive: Cia402Drive) -> dict[str, object]:
             "statusword": drive.statusword,
             "state": drive.state.label if drive.state else None,
             "sync_overflow": drive.cfg.sync_overflow if drive.cfg else None,
+            "sync_skipped": drive.sync_thread.skipped if drive.sync_thread else 0,
             "torque_limit_permille": drive.scaling.max_torque_permille,
             "newton_per_permille": drive.scaling.newton_per_permille}

@@ -334,3 +334,22 @@ def test_a_bus_that_keeps_failing_latches_and_ends_the_node(
         assert w.node.recv_errors >= 2 and w.node.exit_code() == 1
     finally:
         w.probe.shutdown()
+
+
+def test_rows_are_not_retained_and_the_summary_is_streamed() -> None:
+    """Issue 15 item 4: 3000 cycles keep only the newest ROWS_KEPT rows in memory; the
+    summary's counts and latency statistics cover all 3000 (streamed)."""
+    from controller.node import ROWS_KEPT
+
+    w = Wire()
+    try:
+        for k in range(3000):
+            w.feedback(k, at=k)
+            if k % 200 == 0:
+                w.sent()  # drain the probe
+        s = w.node.summary()
+        assert len(w.node.rows) == ROWS_KEPT < 3000 and w.node.rows[-1][0] == 2999
+        assert s.cycles == 3000 and s.turnaround_us is not None
+        assert s.turnaround_us.n == 3000 and s.compute_us.n == 3000
+    finally:
+        w.close()

@@ -88,7 +88,15 @@ class Bench:
         return [f"{e.fault}: {e.reason}" for e in self.node.fault_events]
 
     def assert_tick_never_jumped(self) -> None:
-        assert self.ticks == list(range(len(self.ticks))), self.ticks
+        """Lockstep: every tick, in order. Real time: a cycle whose TPDOs came late has
+        no sample (on a loaded machine), but the tick counts only the master's SYNCs."""
+        if self.master.s.lockstep:
+            assert self.ticks == list(range(len(self.ticks))), self.ticks
+            return
+        assert self.ticks == sorted(set(self.ticks)) and self.ticks[0] == 0, self.ticks
+        sync = self.master.sync_thread
+        assert sync is not None and self.master.syncs <= sync.sent, (self.master.syncs,
+                                                                     sync.sent)
 
     def assert_drive_safe(self) -> None:
         d = self.drive.drive
@@ -188,3 +196,62 @@ def test_the_torque_limit_cannot_be_lifted_mid_run() -> None:
     assert b.drive.drive.scaling.max_torque_permille == b.master.scaling.max_torque_permille
     assert b.drive.drive.objects.get(eds.MAX_TORQUE) == b.master.scaling.max_torque_permille
     assert not b.node.latched and b.node.exit_code() == 0
+
+
+def _hog_the_interpreter(seconds: float) -> None:
+    """Stall every other thread of this process for `seconds` (the GIL held: what a
+    SIGSTOP of the process does to its SYNC thread), then let them run again."""
+    import sys
+
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(10 * seconds)
+    try:
+        end = time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            pass
+    finally:
+        sys.setswitchinterval(interval)
+
+
+def test_the_sync_thread_never_releases_a_burst_after_a_stall() -> None:
+    """Issue 15 item 5: the SYNC source stalled for 0.5 s at 100 Hz. python-can's
+    thread-timed send_periodic then sends every SYNC it missed at once (about 50 within a
+    millisecond); `SyncThread` skips them: no two SYNCs closer than half a period, the
+    counter without a gap, the stall recorded."""
+    from controller.drives.cia402 import SyncThread
+
+    channel = f"sync-{uuid.uuid4().hex}"
+    bus, probe = (can.Bus(interface="virtual", channel=channel) for _ in range(2))
+    dt = 0.01
+    sync = SyncThread(bus, dt, 240, tolerated_s=0.1).start()
+    try:
+        time.sleep(0.2)
+        _hog_the_interpreter(0.5)
+        time.sleep(0.2)
+    finally:
+        sync.stop()
+    got = []
+    while (m := probe.recv(0.0)) is not None:
+        got.append((time.perf_counter(), cob.decode_sync(bytes(m.data))))
+    bus.shutdown()
+    probe.shutdown()
+    counters = [c for _, c in got]
+    assert counters == list(range(1, len(counters) + 1)), counters
+    # the probe read them afterwards: their send instants are the virtual bus's stamps
+    assert 35 <= len(counters) <= 50, len(counters)  # 0.9 s at 100 Hz minus ~50 skipped
+    assert sync.skipped >= 40 and sync.stall_s is not None and sync.stall_s >= 0.4
+
+
+def test_a_stalled_sync_thread_latches_and_the_tick_never_jumps() -> None:
+    """The master, in real time at 100 Hz, with its process stalled 0.5 s (more than the
+    10 periods the drive's RPDO timeout tolerates): a fault latches (the master's SYNC
+    stall, or the drive's SYNC loss it reports), the drive ends safe, the tick never
+    jumps: no burst of cycles."""
+    b = Bench(lockstep=False, ticks=300)
+    b.at_tick(40, lambda: _hog_the_interpreter(0.5))
+    b.run()
+    assert b.node.latched, b.reasons()
+    assert b.master.sync_thread is not None and b.master.sync_thread.stall_s is not None
+    assert b.node.exit_code() == 1 and b.node.tick is not None and b.node.tick < 100
+    b.assert_tick_never_jumped()
+    b.assert_drive_safe()

@@ -74,3 +74,25 @@ def test_gc_paused_disables_and_restores_collection() -> None:
     with gc_paused():
         assert not gc.isenabled()
     assert gc.isenabled()
+
+
+def test_the_streamed_statistics_match_latency_stats_within_their_bins() -> None:
+    """LatencyAccumulator (bounded memory) against latency_stats (every value kept) on a
+    heavy-tailed sample with negatives and zeros: n, max, mean exact, percentiles within
+    the bins' 0.4 %."""
+    import random
+
+    from controller.runtime.timing import LatencyAccumulator
+
+    rng = random.Random(1)
+    values = [round(rng.lognormvariate(11, 1.2)) for _ in range(20000)]
+    values += [0, 0, -5000, -120, math.nan]
+    acc = LatencyAccumulator()
+    for v in values:
+        acc.add(v)
+    got, want = acc.stats(), latency_stats(values)
+    assert got.n == want.n and got.max == want.max
+    assert math.isclose(got.mean, want.mean, rel_tol=1e-12)
+    for q in ("p50", "p99", "p99_9"):
+        assert math.isclose(getattr(got, q), getattr(want, q), rel_tol=0.004), q
+    assert len(acc._bins) < 3000
