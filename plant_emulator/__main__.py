@@ -33,6 +33,7 @@ from controller.bus.options import add_bus_arguments, bus_from_args
 from controller.bus.transport import TransportError
 from controller.runtime.overrides import OverrideError, apply_overrides
 from controller.runtime.process import run_node
+from controller.runtime.records import OutputError
 from plant_emulator.node import DriveConfig, DriveNode
 from plant_emulator.params import VARIANTS, variant
 
@@ -174,8 +175,12 @@ def main(argv: list[str] | None = None) -> int:
         def rearm() -> None:
             node.drive.rearm_requested = True
 
-    return run_node(node, bus, rearm, args.ready, args.log, args.summary, args.cpu,
-                    args.rt_priority)
+    try:
+        return run_node(node, bus, rearm, args.ready, args.log, args.summary, args.cpu,
+                        args.rt_priority)
+    except OutputError as exc:
+        print(f"plant_emulator: error: {exc}", file=sys.stderr)
+        return 2
 
 
 def _load_eds(cfg):  # -> canopen.ObjectDictionary

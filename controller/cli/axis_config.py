@@ -90,7 +90,10 @@ _STR, _INT, _FLOAT, _BOOL = (_typed(str, "a string"), _typed(int, "an integer"),
 
 def _encoder(v: object, where: str) -> object:
     """The encoder's resolution (one increment, e.g. "0.1 um") as increments per metre."""
-    per = 1.0 / quantity(v, "m", where)
+    size = quantity(v, "m", where)
+    if not size > 0:
+        raise CliError(f"{where} = {v!r}: one increment must be a length > 0")
+    per = 1.0 / size
     if not (per >= 1 and abs(per - round(per)) < 1e-6):
         raise CliError(f"{where} = {v!r}: one increment must divide a metre into a whole "
                        f"number of increments (got {per:g} per metre)")

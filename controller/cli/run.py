@@ -25,6 +25,7 @@ from controller.cli.errors import EXIT_CODES_HELP, EXIT_USAGE, PROG, CliError
 from controller.drives.base import DriveError
 from controller.node import ControllerNode, Limits, NodeConfig, parse_overrun
 from controller.runtime.process import run_node
+from controller.runtime.records import OutputError
 
 PROFILES = ("friction-hil", "cia402")
 log = logging.getLogger("controller")
@@ -168,7 +169,14 @@ def cmd_run(args: argparse.Namespace) -> int:
             if value is not None:
                 raise CliError(f"{flag} is for --drive cia402 (this run uses {a.drive})")
     try:
-        limits = Limits(a.force_limit, a.x_min, a.x_max, a.v_max)
+        wire = {}
+        if a.drive == "cia402":  # the limits against what CST's objects carry
+            settings = _cia402_settings(a)
+            od = settings.object_dictionary()
+            from controller.drives.cia402 import wire_of_objects
+
+            wire = {"wire": wire_of_objects(settings.axis_scaling(od, 0.0))}
+        limits = Limits(a.force_limit, a.x_min, a.x_max, a.v_max, **wire)
         cfg = NodeConfig(spec, round(duration * spec.rate_hz) if duration is not None
                          else None, a.stale_cycles, a.stale_timeout, limits, a.idle_exit,
                          dict(parse_overrun(o) for o in a.overrun),
@@ -176,8 +184,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         period_ns = round(1e9 * cfg.dt)
         drive_factory = None
         if a.drive == "cia402":
-            settings = _cia402_settings(a)
-            od = settings.object_dictionary()
             scaling = settings.axis_scaling(od, limits.force)
             from controller.drives.cia402 import Cia402Drive, wire_of
 
@@ -201,3 +207,5 @@ def cmd_run(args: argparse.Namespace) -> int:
     except DriveError as exc:
         print(f"{PROG} run: error: the drive could not be brought up: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except OutputError as exc:
+        raise CliError(str(exc)) from None

@@ -122,6 +122,15 @@ class SyncThread:
             n += 1
 
 
+def wire_of_objects(scaling: AxisScaling) -> WireRange:
+    """What CST's objects can carry at all (before the torque limit is set): int32
+    increments of position and velocity, 0x6072 up to 32767 per mille of 0x6076."""
+    top = cia402.INT32_MAX / scaling.increments_per_m
+    return WireRange(top, top, cia402.INT16_MAX * scaling.newton_per_permille,
+                     "0x6064 / 0x606C (int32 increments) / 0x6072 (int16 per mille of the "
+                     "rated torque 0x6076)")
+
+
 @dataclass
 class _Cycle:
     """The TPDOs of one SYNC as they arrive."""

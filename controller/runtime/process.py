@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Protocol
 
-from controller.runtime.records import atomic_write_text
+from controller.runtime.records import OutputError, atomic_write_text, check_writable
 
 log = logging.getLogger(__name__)
 
@@ -94,11 +94,22 @@ def run_node(node: NodeLoop, bus: Closable, on_rearm: Callable[[], None],
              cpu: Sequence[int] | None = None, rt_priority: int = 0) -> int:
     """Tune, install signals, warm up, open the streamed record, announce readiness, run;
     however the loop ends, finish the record and the summary and close the bus. Returns
-    the node's exit code (0: ran, 1: ran but faulted)."""
+    the node's exit code (0: ran, 1: ran but faulted). `OutputError` (nothing has run,
+    the bus closed) if the record or the summary cannot be written."""
+    try:
+        check_writable(record, "--log")
+        check_writable(summary, "--summary")
+    except OutputError:
+        bus.shutdown()
+        raise
     tune_process(cpu, rt_priority)
     install_signal_handlers(on_rearm)
     node.warm_up()
-    node.open_record(record)
+    try:
+        node.open_record(record)
+    except OSError as exc:
+        bus.shutdown()
+        raise OutputError(f"--log {record}: cannot write it: {exc.strerror or exc}") from None
     try:
         if ready:
             atomic_write_text(ready, "ready\n")

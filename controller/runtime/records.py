@@ -26,6 +26,27 @@ from typing import Any
 FloatFormat = Callable[[float], str]
 
 
+class OutputError(Exception):
+    """An output file cannot be written (the message names the option, the file and the
+    cause): found before a run starts, exit 2."""
+
+
+def check_writable(path: str | os.PathLike[str] | None, option: str) -> None:
+    """OutputError unless a file can be created beside `path` (what the atomic writers
+    and the record stream do), checked by creating and removing one."""
+    if path is None:
+        return
+    target = Path(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".check",
+                                   dir=target.parent)
+    except OSError as exc:
+        raise OutputError(f"{option} {target}: cannot write there: "
+                          f"{exc.strerror or exc}") from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
     """Write `text` to `path` through a temporary file in the same folder and a rename."""
     target = Path(path)

@@ -182,3 +182,58 @@ def test_a_limit_error_is_a_sentence_not_a_dataclass(capsys: pytest.CaptureFixtu
                                                      ) -> None:
     line = _fails(capsys, [*HIL, "--x-min", "1", "--x-max", "0"], "x_min 1.0 m")
     assert "Limits(" not in line and math.isfinite(1.0)
+
+
+# ------------------------------------------------------------ issue 15 item 7
+
+RUN = ["run", "--interface", "virtual", "--channel", "inputs-issue15", "--ignore-config",
+       "--task", "ramp", "--idle-exit", "0.2"]
+
+
+@pytest.mark.parametrize(("extra", "expect"), [
+    (["--log", "/sys/friction-hil.csv"], "--log /sys/friction-hil.csv: cannot write there"),
+    (["--summary", "/sys/friction-hil.json"],  # found at the start, not after the run
+     "--summary /sys/friction-hil.json: cannot write there"),
+    (["--drive", "cia402", "--node-id", "5", "--force-limit", "400"],
+     "inside (0, 327.67) N, the range 0x6064 / 0x606C (int32 increments) / 0x6072"),
+])
+def test_controller_run_bad_outputs_and_limits_are_one_line(
+        capfd: pytest.CaptureFixture[str], extra: list[str], expect: str) -> None:
+    """Before: OSError tracebacks (--log), the summary found unwritable only after the
+    run, the cia402 force-limit error citing the own profile's FORCE_CMD range."""
+    _node_fails(capfd, [*RUN, *extra], expect)
+
+
+def _node_fails(capfd: pytest.CaptureFixture[str], argv: list[str], expect: str) -> None:
+    """``python -m controller ARGV`` (the node's entry point) exits 2 with one line."""
+    from controller.cli.nodes import main as node_main
+
+    assert node_main(argv) == 2
+    err = capfd.readouterr().err
+    lines = [ln for ln in err.strip().splitlines() if "error" in ln]
+    assert "Traceback" not in err and len(lines) == 1, err
+    assert expect in lines[0], lines[0]
+
+
+def test_a_zero_encoder_increment_is_one_line(capfd: pytest.CaptureFixture[str],
+                                              tmp_path: Path) -> None:
+    """``[drive] encoder = "0 um"`` was a ZeroDivisionError in axis_config."""
+    axis = tmp_path / "axis.toml"
+    axis.write_text('[drive]\nprofile = "cia402"\nnode_id = 5\nencoder = "0 um"\n'
+                    'rated_torque = "1 N m"\nforce_per_torque = "100 1/m"\n')
+    _node_fails(capfd, [*RUN, "--config", str(axis)],
+                "[drive] encoder = '0 um': one increment must be a length > 0")
+
+
+@pytest.mark.parametrize("option", ["--log", "--summary"])
+def test_the_drive_emulator_bad_outputs_are_one_line(
+        capfd: pytest.CaptureFixture[str], option: str) -> None:
+    from plant_emulator.__main__ import main as drive_main
+
+    assert drive_main(["--drive", "cia402", "--node-id", "5", "--interface", "virtual",
+                       "--channel", "inputs-issue15-drive", "--idle-exit", "0.2", option,
+                       "/sys/friction-hil.out"]) == 2
+    err = capfd.readouterr().err
+    lines = [ln for ln in err.strip().splitlines() if "error" in ln]
+    assert "Traceback" not in err and len(lines) == 1, err
+    assert f"{option} /sys/friction-hil.out: cannot write there" in lines[0]
