@@ -53,7 +53,7 @@ def run_path(path: str, seconds: float, rate: float, transport: str, out: Path) 
     with Session(out, transport) as sess:
         sess.spawn("drive", ["-m", "plant_emulator", "--drive", "cia402", "--node-id",
                              str(NODE), "--log", str(out / "drive.csv"), "--summary",
-                             str(out / "drive.json")])
+                             str(out / "drive.json"), "--exit-on-session-end"])
         bus = sess.open_bus()
         settings = Cia402Settings(NODE)
         od = settings.object_dictionary()

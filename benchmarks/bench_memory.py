@@ -46,6 +46,7 @@ def main() -> int:
         with Session(out, args.transport) as sess:
             drive = sess.spawn("drive", ["-m", "plant_emulator", "--drive", "cia402",
                                          "--node-id", str(NODE), "--idle-exit", "5",
+                                         "--exit-on-session-end",
                                          "--log", str(out / "drive.csv"),
                                          "--summary", str(out / "drive.json")])
             ctrl = sess.spawn("controller", [

@@ -12,7 +12,7 @@ profiles (``--drive``):
 
     python -m plant_emulator --drive cia402 --node-id 5 --interface socketcan \\
         --channel can0 [--eds FILE] [--mode realtime|lockstep] [--duration S] \\
-        [--idle-exit S] [--log record.csv] [--summary drive.json]
+        [--idle-exit S] [--exit-on-session-end] [--log record.csv] [--summary drive.json]
 
 Options of one profile given to the other are refused. Exit code 0 after the run (also
 when stopped by SIGTERM / SIGINT; the record is still written), 1 if it ran but went to
@@ -41,7 +41,8 @@ from plant_emulator.params import VARIANTS, variant
 FRICTION_HIL_ONLY = {"rate": ("--rate", 1000.0), "cmd_timeout_cycles":
                      ("--cmd-timeout-cycles", 10), "spin_us": ("--spin-us", 200.0),
                      "start_delay": ("--start-delay", 0.05)}
-CIA402_ONLY = {"node_id": "--node-id", "eds": "--eds", "idle_exit": "--idle-exit"}
+CIA402_ONLY = {"node_id": "--node-id", "eds": "--eds", "idle_exit": "--idle-exit",
+               "exit_on_session_end": "--exit-on-session-end"}
 
 
 def _version() -> str:
@@ -95,6 +96,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "friction_hil_cia402.eds)")
     p.add_argument("--idle-exit", type=float, metavar="S",
                    help="exit after this long without any frame (cia402; default 30)")
+    p.add_argument("--exit-on-session-end", action="store_true", default=None,
+                   help="exit when the master ends the session (NMT pre-operational, stop "
+                        "or reset after OPERATION ENABLED; cia402; the HIL harness's "
+                        "option). Default: stay on the bus like a real drive until "
+                        "--idle-exit")
     p.add_argument("--log", type=Path, metavar="FILE", help="per-tick record (CSV)")
     p.add_argument("--summary", type=Path, metavar="FILE", help="run summary (JSON)")
     p.add_argument("--ready", type=Path, metavar="FILE",
@@ -136,7 +142,7 @@ def _cia402(args: argparse.Namespace):  # -> Cia402Config
     targets = apply_overrides({"plant": variant(args.variant)}, args.overrides)
     return Cia402Config(args.node_id, args.eds, targets["plant"], args.mode, args.duration,
                         args.lockstep_timeout, 30.0 if args.idle_exit is None
-                        else args.idle_exit)
+                        else args.idle_exit, session_exit=bool(args.exit_on_session_end))
 
 
 def main(argv: list[str] | None = None) -> int:

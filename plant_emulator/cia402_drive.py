@@ -96,7 +96,11 @@ class Cia402Config:
     duration: float | None = None  # s of record (None: the whole session)
     lockstep_timeout: float = 5.0  # s without SYNC in lockstep before the SYNC loss fault
     idle_exit: float = 30.0  # s without any frame before the node exits
-    session_exit: bool = True  # exit when the master ends the session (tests: False)
+    #: exit when the master ends the session (NMT pre-operational / stop / reset after
+    #: OPERATION ENABLED): the harness's option. By default the drive stays on the bus,
+    #: as a real one does (STOPPED answers heartbeats and obeys NMT start; reset node
+    #: boots again with its defaults), until its idle timeout.
+    session_exit: bool = False
 
     def __post_init__(self) -> None:
         cob.check_node_id(self.node_id)

@@ -13,11 +13,13 @@ during the run; ``--duration`` caps it at round(duration / dt) ticks (the drive 
 serving the protocol). In real time lateness_ns is the SYNC's receive instant against the
 first SYNC's + k dt (0 in lockstep).
 
-The node ends when the master ends the session (NMT enter pre-operational / stop / reset
-after the drive has been in OPERATION ENABLED; a stop ramp still braking finishes first),
-when the record is complete and no SYNC came for 1 s, after `idle_exit` s without any
-frame, or on SIGTERM / SIGINT. Exit code 1 if any fault reaction ran (or the drive idled
-out without ever being enabled), else 0.
+The node ends, with `session_exit` (the harness's ``--exit-on-session-end``), when the
+master ends the session (NMT enter pre-operational / stop / reset after the drive has been
+in OPERATION ENABLED; a stop ramp still braking finishes first); always when the record
+is complete and no SYNC came for 1 s, after `idle_exit` s without any frame, when receive
+errors have lasted BUS_FAIL_S (the bus is gone: exit 1), or on SIGTERM / SIGINT. Exit
+code 1 if any fault reaction ran (or the drive idled out without ever being enabled),
+else 0.
 """
 
 from __future__ import annotations

@@ -376,6 +376,7 @@ def drive_args(cfg: HilConfig) -> list[str]:
     if cfg.drive == "cia402":  # SYNC paces it; the master sets its period (0x60C2)
         return ["-m", "plant_emulator", "--drive", "cia402", "--node-id", str(cfg.node_id),
                 "--mode", cfg.mode, "--duration", repr(s.duration), "--variant", s.variant,
+                "--exit-on-session-end",
                 *override_args(s, "plant")]
     args = ["-m", "plant_emulator", "--mode", cfg.mode, "--rate", repr(s.rate_hz),
             "--duration", repr(s.duration), "--variant", s.variant,

@@ -37,7 +37,8 @@ def _drive_argv(out: Path) -> list[str]:
     cmd = re.sub(r"--log \S+", f"--log {out / 'drive.csv'}", cmd)
     cmd = re.sub(r"--summary \S+", f"--summary {out / 'drive.json'}", cmd)
     assert f"--node-id {NID}" in cmd
-    return argv(cmd)[1:]  # without the interpreter: Session.spawn adds it
+    # the harness's option: the drive leaves when the master ends the session
+    return [*argv(cmd)[1:], "--exit-on-session-end"]  # Session.spawn adds the interpreter
 
 
 def _wait(cond, what: str, timeout: float = 10.0):  # type: ignore[no-untyped-def]

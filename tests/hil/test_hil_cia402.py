@@ -199,7 +199,7 @@ def _fault_run(hil_env, tmp_path: Path, make_fault, restore=None
     with Session(tmp_path, hil_env.transport) as sess:
         sess.spawn("drive", ["-m", "plant_emulator", "--drive", "cia402", "--node-id",
                              str(NODE), "--log", str(tmp_path / "drive.csv"), "--summary",
-                             str(tmp_path / "drive.json")])
+                             str(tmp_path / "drive.json"), "--exit-on-session-end"])
         bus = sess.open_bus()
         m = Master(bus, hil_env.rate_hz)
         try:

@@ -800,3 +800,69 @@ def test_supervision_objects_are_locked_in_operation_enabled(
     assert rig.sdo(index, sub).raw == before
     rig.step(0x07)  # disable operation: SWITCHED ON
     assert rig.abort_of(index, sub, value) is None
+
+
+# ------------------------------------------------------------------ staying on the bus (issue 15)
+
+
+def test_by_default_the_drive_stays_on_the_bus_through_nmt_like_a_real_one(
+        tmp_path: Path) -> None:
+    """Issue 15 item 8. Before, the drive left the bus when a master that had enabled it
+    said NMT stop or reset node. Now (the command line's default) it stays: STOPPED
+    answers heartbeats and obeys NMT start, reset node boots it again with its defaults,
+    reset communication too, and a second master session enables it again."""
+    from plant_emulator.__main__ import _cia402, build_parser
+
+    cfg = _cia402(build_parser().parse_args(["--drive", "cia402", "--node-id", str(NID)]))
+    assert cfg.session_exit is False
+    rig = Rig(tmp_path, session_exit=cfg.session_exit)
+    hb = cob.heartbeat_id(NID)
+
+    def last_beat() -> bytes:
+        return bytes(rig.frames(hb)[-1].data)
+
+    try:
+        rig.walk()
+        rig.step(0x0F, 100)
+        rig.nmt(NmtCommand.STOP)  # the master ends its session
+        rig.wait_for(lambda: last_beat() == b"\x04", "heartbeat STOPPED")
+        time.sleep(0.25)  # heartbeats go on in STOPPED
+        assert rig.thread.is_alive() and last_beat() == b"\x04"
+        rig.nmt(NmtCommand.START)
+        rig.wait_for(lambda: last_beat() == b"\x05", "heartbeat OPERATIONAL")
+        rig.write(eds.MAX_TORQUE, 0, 500)
+        boots = len([m for m in rig.frames(hb) if m.data == b"\x00"])
+        rig.nmt(NmtCommand.RESET_NODE)
+        rig.wait_for(lambda: last_beat() == b"\x7f", "heartbeat PRE-OPERATIONAL")
+        assert rig.sdo(eds.MAX_TORQUE).raw != 500  # the defaults again
+        assert rig.state() is State.SWITCH_ON_DISABLED  # the fault of the stop is gone
+        rig.nmt(NmtCommand.RESET_COMMUNICATION)
+        rig.wait_for(lambda: last_beat() == b"\x7f", "heartbeat PRE-OPERATIONAL")
+        assert len([m for m in rig.frames(hb) if m.data == b"\x00"]) == boots + 2
+        rig.write(eds.MODES, 0, cia402.MODE_CST)  # a second session, as the first
+        rig.nmt(NmtCommand.START)
+        for cw in (0x06, 0x07):
+            rig.step(cw)
+        assert state_of(rig.step(0x0F)["TPDO1"][0]) is State.OPERATION_ENABLED
+        assert rig.thread.is_alive() and rig.node.end_reason == ""
+    finally:
+        rig.close()
+    assert rig.node.end_reason == "stop requested"
+
+
+def test_the_harness_option_ends_the_drive_with_the_session() -> None:
+    """``--exit-on-session-end`` (what controller.bench.hil passes): NMT stop after
+    OPERATION ENABLED ends the node."""
+    from plant_emulator.__main__ import _cia402, build_parser
+
+    cfg = _cia402(build_parser().parse_args(["--drive", "cia402", "--node-id", str(NID),
+                                             "--exit-on-session-end"]))
+    assert cfg.session_exit is True
+    r = Rig(None, session_exit=True)
+    r.walk()
+    r.step(0x07)  # disable operation first, as the master does
+    r.send(cob.NMT_ID, cob.nmt_frame(NmtCommand.STOP, NID))
+    r.thread.join(5)
+    assert not r.thread.is_alive()
+    assert r.node.end_reason == "the master ended the session (NMT)"
+    r.close()
