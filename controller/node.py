@@ -91,6 +91,7 @@ class ControllerSummary(NodeSummary):
     turnaround_us: LatencyStats | None = None
     rx_queue_us: LatencyStats | None = None
     profile: str = "friction-hil"
+    record_error: str | None = None  # the record stopped (ENOSPC ...): errno and file
 
 
 @dataclass(frozen=True)
@@ -255,7 +256,10 @@ class ControllerNode:
     def open_record(self, path: Path | None) -> None:
         """Stream the per-cycle record to `path` during the run."""
         if path is not None:
-            self.record = RecordStream(path, self.columns)
+            self.record = RecordStream(path, self.columns, on_error=self._record_failed)
+
+    def _record_failed(self, error: str) -> None:
+        log.error("controller: the record stopped: %s; the run goes on, exit code 1", error)
 
     # ---------------------------------------------------------------- faults
 
@@ -467,7 +471,8 @@ class ControllerNode:
             latched=self.latched.name if self.latched else None,
             fault_events=list(self.fault_events), behind=self.behind,
             turnaround_us=self.turnaround.stats(), rx_queue_us=self.rx_queue.stats(),
-            profile=self.drive.profile)
+            profile=self.drive.profile,
+            record_error=self.record.error if self.record is not None else None)
 
     def finish(self, summary: Path | None) -> None:
         """Close the record (complete), write the summary, log the receive statistics."""
@@ -481,7 +486,7 @@ class ControllerNode:
 
     def exit_code(self) -> int:
         """1 if the run faulted (a fault was latched, or no feedback came at all), else 0."""
-        if self.ever_faulted:
+        if self.ever_faulted or (self.record is not None and self.record.error):
             return EXIT_FAULTED
         if not self.cycles:
             log.error("controller: no valid %s received: nothing was controlled",

@@ -45,7 +45,7 @@ from controller.runtime.timing import ClockMap, LatencyAccumulator, gc_paused, n
 from plant_emulator.canopen_slave import EmcyEvent, NmtEvent
 from plant_emulator.cia402_drive import RECORD_COLUMNS, Cia402Config, Cia402Drive, StateEvent
 from plant_emulator.cia402_objects import PdoChannel
-from plant_emulator.node import DriveSummary, StoEvent
+from plant_emulator.node import DriveSummary, StoEvent, record_failed
 
 log = logging.getLogger("drive")
 
@@ -439,7 +439,7 @@ class Cia402Node:
 
     def open_record(self, path: Path | None) -> None:
         if path is not None:
-            self.record = RecordStream(path, RECORD_COLUMNS)
+            self.record = RecordStream(path, RECORD_COLUMNS, on_error=record_failed)
 
     # ------------------------------------------------------------------ outputs
 
@@ -465,7 +465,8 @@ class Cia402Node:
             nmt=list(d.nmt_events), states=list(d.states), sync=SyncStats(**self.sync),
             rx_ignored=dict(self.rx.ignored), sdo_requests=d.sdo_requests,
             sdo_aborts=d.sdo_aborts, enable_refusals=d.enable_refusals,
-            free_run_ticks=d.free_ticks)
+            free_run_ticks=d.free_ticks,
+            record_error=self.record.error if self.record is not None else None)
 
     def finish(self, summary: Path | None) -> None:
         """Close the record (complete), write the summary, log the receive statistics."""
@@ -480,7 +481,8 @@ class Cia402Node:
 
     def exit_code(self) -> int:
         """1 if a fault reaction ran, or the drive idled out never enabled; else 0."""
-        if self.drive.faulted or self.end_reason.startswith("the bus failed"):
+        if self.drive.faulted or self.end_reason.startswith("the bus failed") or \
+                (self.record is not None and self.record.error):
             return 1
         if self.end_reason.startswith("no frame") and not self.drive.ever_enabled:
             return 1

@@ -143,6 +143,7 @@ class DriveSummary(NodeSummary):
     wakeup_lateness_us: LatencyStats | None = None
     rtt_us: LatencyStats | None = None
     commands_in_time: int = 0
+    record_error: str | None = None  # the record stopped (ENOSPC ...): errno and file
 
 
 class Drive:
@@ -256,6 +257,11 @@ class Drive:
 # ------------------------------------------------------------------------ the loop
 
 
+def record_failed(error: str) -> None:
+    """A drive's record stopped (ENOSPC ...): one line; the run goes on, exit code 1."""
+    log.error("drive: the record stopped: %s; the run goes on, exit code 1", error)
+
+
 class DriveNode:
     """The drive emulator on a bus: real-time or lockstep loop, record, summary."""
 
@@ -294,7 +300,7 @@ class DriveNode:
     def open_record(self, path: Path | None) -> None:
         """Stream the per-tick record to `path` during the run."""
         if path is not None:
-            self.record = RecordStream(path, RECORD_COLUMNS)
+            self.record = RecordStream(path, RECORD_COLUMNS, on_error=record_failed)
 
     def _send(self, frame: frames.Frame, name: str) -> None:
         self.bus.send(can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
@@ -411,7 +417,8 @@ class DriveNode:
             mode=self.cfg.mode, ticks=self.ticks, ticks_planned=self.cfg.n_ticks,
             deadline_misses=self.misses, late_ticks=list(self.late_ticks),
             sto=self.drive.sto_event, wakeup_lateness_us=self.lateness.stats(),
-            rtt_us=self.rtt.stats(), commands_in_time=self.in_time)
+            rtt_us=self.rtt.stats(), commands_in_time=self.in_time,
+            record_error=self.record.error if self.record is not None else None)
 
     def finish(self, summary: Path | None) -> None:
         """Close the record (complete), write the summary, log the receive statistics."""
@@ -424,4 +431,5 @@ class DriveNode:
 
     def exit_code(self) -> int:
         """1 if the drive went to safe torque off during the run, else 0."""
-        return 1 if self.drive.sto_events else 0
+        return 1 if self.drive.sto_events or (self.record is not None and
+                                              self.record.error) else 0

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import errno
 import io
 import json
 import math
@@ -223,10 +224,17 @@ class RecordStream:
     queued rows and writes them out once `flush_s` has passed since the last write. The
     file is ``<name>.part`` while it grows and is renamed to its name by `close` (a clean
     end); after a kill the ``.part`` file holds every row up to the last write.
+
+    A write that fails (ENOSPC: the disk full, EIO, ...) never raises into the node: the
+    file is cut back to the last complete row, `error` names the errno and the file (the
+    node puts it in its summary and exits 1), `on_error` is called once with it, and
+    later rows are counted in `rows_dropped`; `close` still gives the record its name, so
+    what was written reads back. (Unbuffered writes: no buffer left to fail again.)
     """
 
     def __init__(self, path: str | os.PathLike[str], columns: Sequence[str],
-                 flush_s: float = 1.0, clock: Callable[[], float] | None = None) -> None:
+                 flush_s: float = 1.0, clock: Callable[[], float] | None = None,
+                 on_error: Callable[[str], None] | None = None) -> None:
         import time
 
         self.path = Path(path)
@@ -234,18 +242,48 @@ class RecordStream:
         self.columns = tuple(columns)
         self.flush_s = flush_s
         self.clock = clock or time.monotonic
+        self.on_error = on_error
+        self.error: str | None = None
+        self.rows_dropped = 0
         self.path.unlink(missing_ok=True)
-        self._fh = open(self.part, "w", newline="")  # noqa: SIM115 (closed by `close`)
-        self._fh.write(csv_text(self.columns, ()))
-        self._fh.flush()
+        self._fh = open(self.part, "wb", buffering=0)  # noqa: SIM115 (closed by `close`)
+        self._good = 0  # bytes on disk, up to the end of the last complete row
         self._queued: list[Sequence[object]] = []
         self._text: list[str] = []
         self._last = self.clock()
         self.rows_written = 0
         self.closed = False
+        if not self._write(csv_text(self.columns, ())):
+            self._fh.close()
+            raise OSError(self.error)
 
     def add(self, row: Sequence[object]) -> None:
+        if self.error is not None:
+            self.rows_dropped += 1
+            return
         self._queued.append(row)
+
+    def _write(self, text: str) -> bool:
+        """All of `text` to the file, or (on an OSError) the file cut back to what was
+        complete before it, the error recorded; False then."""
+        data = text.encode()
+        view = memoryview(data)
+        try:
+            while view:
+                view = view[self._fh.write(view):]
+        except OSError as exc:
+            name = errno.errorcode.get(exc.errno or 0, f"errno {exc.errno}")
+            self.error = f"{name} ({exc.strerror or exc}) writing {self.part}"
+            try:
+                self._fh.truncate(self._good)
+                self._fh.seek(self._good)
+            except OSError:
+                pass
+            if self.on_error is not None:
+                self.on_error(self.error)
+            return False
+        self._good += len(data)
+        return True
 
     def pump(self, limit: int = 8) -> None:
         """Format up to `limit` queued rows; write out if `flush_s` has passed."""
@@ -258,22 +296,32 @@ class RecordStream:
 
     def flush(self) -> None:
         """Format everything queued and write it to the file now."""
+        if self.error is not None:
+            self.rows_dropped += len(self._queued) + len(self._text)
+            self._queued, self._text = [], []
+            return
         if self._queued:
             self._text.extend(",".join(_fast_cell(v) for v in row) + "\n"
                               for row in self._queued)
             self._queued = []
         if self._text:
-            self._fh.write("".join(self._text))
-            self.rows_written += len(self._text)
+            if self._write("".join(self._text)):
+                self.rows_written += len(self._text)
+            else:
+                self.rows_dropped += len(self._text)
             self._text = []
-        self._fh.flush()
         self._last = self.clock()
 
     def close(self) -> Path:
         """Write the rest and rename ``.part`` to the record's name (a complete record)."""
         if not self.closed:
             self.flush()
-            os.fsync(self._fh.fileno())
+            if self.error is None:
+                try:
+                    os.fsync(self._fh.fileno())
+                except OSError as exc:
+                    self.error = f"{errno.errorcode.get(exc.errno or 0, exc.errno)} " \
+                                 f"({exc.strerror}) syncing {self.part}"
             self._fh.close()
             os.replace(self.part, self.path)
             self.closed = True

@@ -269,6 +269,8 @@ def test_the_node_sends_zero_force_and_safe_stop_whenever_it_ends(how: str) -> N
 
 # ------------------------------------------------------------ receive errors (issue 15)
 
+from pathlib import Path  # noqa: E402
+
 from tests.udp_datagram import dlc10_datagram, send_datagram, udp_settings  # noqa: E402
 
 
@@ -353,3 +355,36 @@ def test_rows_are_not_retained_and_the_summary_is_streamed() -> None:
         assert s.turnaround_us.n == 3000 and s.compute_us.n == 3000
     finally:
         w.close()
+
+
+def test_disk_full_names_enospc_and_the_file_and_the_record_reads_back(
+        tmp_path: Path) -> None:
+    """Issue 15 item 6: ENOSPC in the record stream (before: a traceback, and the summary
+    said only that the frame logger did not finish). Now the run goes on, controller.json
+    names ENOSPC and the file, the record holds every complete row written before the
+    disk filled, and the exit code is 1."""
+    from controller.runtime.records import read_float_columns, read_json
+    from tests.disk_full import fill_up
+
+    w = Wire()
+    try:
+        w.node.open_record(tmp_path / "controller.csv")
+        assert w.node.record is not None
+        w.node.record.flush_s = 0.0  # a write at every pump: many writes, as in a long run
+        fill_up(w.node.record, limit=20_000)
+        for k in range(400):
+            w.feedback(k, at=k)
+            if k % 100 == 0:
+                w.sent()
+        w.node.finish(tmp_path / "controller.json")
+    finally:
+        w.close()
+    summary = read_json(tmp_path / "controller.json")
+    err = summary["record_error"]
+    assert err.startswith("ENOSPC (No space left on device) writing ") and \
+        str(tmp_path / "controller.csv.part") in err, err
+    back = read_float_columns(tmp_path / "controller.csv")
+    n = len(back["tick"])
+    assert 0 < n < 400 and back["tick"] == [float(k) for k in range(n)]
+    assert (tmp_path / "controller.csv").stat().st_size <= 20_000
+    assert w.node.exit_code() == 1

@@ -866,3 +866,30 @@ def test_the_harness_option_ends_the_drive_with_the_session() -> None:
     assert not r.thread.is_alive()
     assert r.node.end_reason == "the master ended the session (NMT)"
     r.close()
+
+
+def test_disk_full_in_the_drive_names_enospc_and_the_record_reads_back(
+        tmp_path: Path) -> None:
+    """Issue 15 item 6 on the drive: ENOSPC in its record stream; the drive serves on,
+    drive.json names ENOSPC and the file, the record reads back, exit code 1."""
+    from controller.runtime.records import read_float_columns, read_json
+    from tests.disk_full import fill_up
+
+    rig = Rig(tmp_path)
+    try:
+        assert rig.node.record is not None
+        rig.node.record.flush_s = 0.0
+        fill_up(rig.node.record, limit=6_000)
+        rig.walk()
+        for _ in range(60):
+            rig.step(0x0F, 10)
+        assert rig.thread.is_alive() and rig.node.ticks == 61
+    finally:
+        rig.close()
+    rig.node.finish(tmp_path / "drive.json")
+    err = read_json(tmp_path / "drive.json")["record_error"]
+    assert err.startswith("ENOSPC") and str(tmp_path / "drive.csv.part") in err, err
+    back = read_float_columns(tmp_path / "drive.csv")
+    n = len(back["tick"])
+    assert 0 < n < 61 and back["tick"] == [float(k) for k in range(n)]
+    assert rig.node.exit_code() == 1
