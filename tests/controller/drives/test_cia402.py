@@ -36,8 +36,9 @@ class Bench:
         self.mbus = can.Bus(interface="virtual", channel=channel,
                             receive_own_messages=not lockstep)  # it counts its own SYNCs
         self.probe = can.Bus(interface="virtual", channel=channel)
-        self.drive = Cia402Node(self.dbus, Cia402Config(
-            NID, mode="lockstep" if lockstep else "realtime", idle_exit=10.0))
+        self.drive = Cia402Node(self.dbus, Cia402Config(  # ends with the session
+            NID, mode="lockstep" if lockstep else "realtime", idle_exit=10.0,
+            session_exit=True))
         self.drive_thread = threading.Thread(target=self.drive.run,
                                              kwargs={"gc_pause": False}, daemon=True)
         s = Cia402Settings(NID, lockstep=lockstep, **settings)  # type: ignore[arg-type]
@@ -254,4 +255,27 @@ def test_a_stalled_sync_thread_latches_and_the_tick_never_jumps() -> None:
     assert b.master.sync_thread is not None and b.master.sync_thread.stall_s is not None
     assert b.node.exit_code() == 1 and b.node.tick is not None and b.node.tick < 100
     b.assert_tick_never_jumped()
+    b.assert_drive_safe()
+
+
+def test_a_conflicting_rpdo_that_overrides_disable_operation_is_a_fault() -> None:
+    """The third party keeps sending RPDO1 "enable operation" before every SYNC, the
+    master's shutdown included (the probe of issue 15: it overrode the master's "disable
+    operation" and the master sent NMT pre-operational at INFO). The master latches, says
+    the drive stayed enabled, and the NMT pre-operational that follows makes the drive
+    run its fault reaction (0x8100): it ends with no torque."""
+    b = Bench()
+    orig = b.master._send_sync
+
+    def send_sync() -> None:
+        if b.node.tick is not None and b.node.tick >= 40:
+            b.send(cob.rpdo_id(1, NID), b.master.cfg.rpdo.encode(0x0F, 1000))
+        orig()
+
+    b.master._send_sync = send_sync  # type: ignore[method-assign]
+    b.run()
+    assert b.node.latched.name == "PEER_FAULT" and b.node.exit_code() == 1, b.reasons()
+    assert "the drive applies 10.00 N" in b.reasons()[0]
+    assert b.master.state is State.OPERATION_ENABLED  # what it saw after disable operation
+    assert any(e.code == cia402.ERR_COMMUNICATION for e in b.drive.drive.emcy)
     b.assert_drive_safe()
