@@ -128,6 +128,16 @@ class AliveChecker:
             self._last[arbitration_id] = counter
         return AliveResult(status, arbitration_id, counter, previous, lost)
 
+    def undo(self, result: AliveResult) -> None:
+        """Take back a frame `check` accepted (the node found it is not the sender's):
+        the reference is the previous counter again."""
+        if result.status in (Continuity.REPEATED, Continuity.OLDER):
+            return
+        if result.previous is None:
+            self._last.pop(result.arbitration_id, None)
+        else:
+            self._last[result.arbitration_id] = result.previous
+
     def reset(self, arbitration_id: int | None = None) -> None:
         """Forget one ID (or all): its next frame is FIRST."""
         if arbitration_id is None:

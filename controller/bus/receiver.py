@@ -20,7 +20,7 @@ from controller.bus.dbc import frame_name
 _FLAG_OF = {"BadCrc": "CRC_ERROR", "WrongDlc": "DLC_ERROR", "NotClassicCan": "DLC_ERROR",
             "OutOfRange": "RANGE_ERROR",
             "ReservedBits": "RANGE_ERROR", "Repeated": "COUNTER_ERROR",
-            "Older": "COUNTER_ERROR"}
+            "Older": "COUNTER_ERROR", "Ahead": "COUNTER_ERROR"}
 
 
 def recv_error_text(exc: BaseException) -> str:

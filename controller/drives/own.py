@@ -36,6 +36,10 @@ log = logging.getLogger("controller")
 PROFILE = "friction-hil"
 #: A silence this long (in periods) makes the 8-bit tick ambiguous (half its modulus).
 RESYNC_PERIODS = TICK_MODULUS // 2
+#: A FEEDBACK may be this many periods further ahead than the time between its kernel
+#: timestamp and the previous valid one's (send jitter of the two); beyond, the drive
+#: could not have sent it (its tick advances one a period): it is a second sender's.
+MAX_LEAD_PERIODS = 3
 TELEMETRY_KEYS = {frames.TelemetryItem.B_HAT: "b_hat", frames.TelemetryItem.ALPHA0_HAT:
                   "alpha0_hat", frames.TelemetryItem.ALPHA1_HAT: "alpha1_hat",
                   frames.TelemetryItem.F_HAT: "f_hat"}
@@ -76,6 +80,7 @@ class OwnDrive:
         self.peer_fault: str | None = None
         self.next_heartbeat_ns: int | None = None
         self.tx_errors = 0
+        self.last_valid_stamp: float | None = None  # kernel timestamp of that FEEDBACK
 
     @property
     def stats(self) -> RxStats:
@@ -215,8 +220,9 @@ class OwnDrive:
         frame, result = got
         if isinstance(frame, frames.Feedback):
             tick = self._full_tick(frame, result)
-            if tick is None:
+            if tick is None or self._ahead_of_the_drive(tick, msg, result):
                 return None
+            self.last_valid_stamp = msg.timestamp or None
             self.invalid_streak = 0
             self.last_valid_ns = rx_ns
             self.tick = tick
@@ -225,6 +231,31 @@ class OwnDrive:
         if isinstance(frame, frames.Status):
             self._on_drive_status(frame)
         return None
+
+    def _ahead_of_the_drive(self, tick: int, msg: can.Message, result: object) -> bool:
+        """A FEEDBACK further ahead than the kernel timestamps allow (more than
+        MAX_LEAD_PERIODS beyond the periods since the previous valid one) is not the
+        drive's: rejected (Ahead), taken back from the counter check, a named peer fault;
+        the tick never jumps to it. (Frames without a kernel timestamp are not bounded.)"""
+        prev = self.last_valid_stamp
+        if self.tick is None or prev is None or not msg.timestamp or tick <= self.tick + 1:
+            return False
+        periods = (msg.timestamp - prev) * 1e9 / self.period_ns
+        if tick - self.tick <= periods + MAX_LEAD_PERIODS:
+            return False
+        self.rx.alive.undo(result)  # type: ignore[arg-type]
+        s = self.rx.stats
+        s.accepted -= 1
+        s.lost -= getattr(result, "lost", 0)
+        s.skips -= 1 if getattr(result, "lost", 0) else 0
+        what = (f"FEEDBACK tick {tick} is {tick - self.tick} ahead of {self.tick} "
+                f"{periods:.1f} periods after it")
+        self.rx.reject("Ahead", f"{what}: not the drive's")
+        self.invalid_streak += 1
+        self.last_invalid = "Ahead"
+        self.peer_fault = (f"a FEEDBACK the drive could not have sent ({what}): a second "
+                           "sender on the bus")
+        return True
 
     def _resync_after_silence(self, rx_ns: int) -> None:
         """After RESYNC_PERIODS of silence in real time, FEEDBACK's distance is ambiguous:

@@ -388,3 +388,33 @@ def test_disk_full_names_enospc_and_the_file_and_the_record_reads_back(
     assert 0 < n < 400 and back["tick"] == [float(k) for k in range(n)]
     assert (tmp_path / "controller.csv").stat().st_size <= 20_000
     assert w.node.exit_code() == 1
+
+
+def test_a_foreign_feedback_tick_is_a_named_fault_and_the_tick_never_jumps() -> None:
+    """Issue 15 on the own-frames profile: a second sender's FEEDBACK with tick 150 (a
+    valid frame, its counter 100 ahead) one period after tick 49. Before: accepted as 100
+    frames lost, the tick (and the reference) jumped to 150. Now it is further ahead than
+    the kernel timestamps allow: rejected (Ahead), PEER_FAULT naming it, and the drive's
+    next FEEDBACK (50) is taken as the next tick."""
+    w = Wire(stale_cycles=50)
+
+    def feedback(tick: int, stamp_tick: int) -> None:
+        frame = frames.encode_feedback(frames.Feedback(0.0, 0.0, tick % 256))
+        msg = can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
+                          is_extended_id=False, timestamp=1000.0 + stamp_tick * 1e-3)
+        w.node.on_message(msg, w.t0 + stamp_tick * PERIOD_NS)
+
+    try:
+        for k in range(50):
+            feedback(k, k)
+        feedback(150, 50)  # the stranger's
+        assert w.node.tick == 49
+        assert w.node.latched is frames.Fault.PEER_FAULT
+        assert "a FEEDBACK the drive could not have sent (FEEDBACK tick 150 is 101 ahead" \
+            in w.node.fault_events[0].reason
+        feedback(50, 50)
+        feedback(53, 53)  # three lost: 3 periods passed, accepted
+        assert w.node.tick == 53 and [r[0] for r in w.node.rows][-3:] == [49, 50, 53]
+        assert w.node.rx.stats.rejected == {"Ahead": 1} and w.node.rx.stats.lost == 2
+    finally:
+        w.close()
