@@ -13,7 +13,10 @@ The default is a short run (1 min at 1 kHz); the issue's figure is ``--minutes 1
 ticks independent of its load): the growth per tick without real-time faults on a
 loaded machine; the tick count of each sample is the controller record's row count.
 Before the fix every record row was also kept in memory: about 630 (drive) and 820
-(controller) bytes a tick, 0.5 GB an hour per node at 1 kHz.
+(controller) bytes a tick, 0.5 GB an hour per node at 1 kHz. Measured here (2 cores,
+load 5-8 from other jobs, so in lockstep): before, drive 39.4 -> 75.9 MB and controller
+56.2 -> 108.3 MB from tick 7.7k to 72k (about 590 and 850 B a tick); after, drive 35.7
+-> 35.7 MB and controller 51.0 -> 51.1 MB from tick 7k to 25.8k.
 """
 
 from __future__ import annotations
