@@ -96,7 +96,11 @@ class Cia402Config:
     duration: float | None = None  # s of record (None: the whole session)
     lockstep_timeout: float = LOCKSTEP_WINDOW_S  # s without SYNC in lockstep: SYNC loss
     idle_exit: float = 30.0  # s without any frame before the node exits
-    session_exit: bool = True  # exit when the master ends the session (tests: False)
+    #: exit when the master ends the session (NMT pre-operational / stop / reset after
+    #: OPERATION ENABLED): the harness's option. By default the drive stays on the bus,
+    #: as a real one does (STOPPED answers heartbeats and obeys NMT start; reset node
+    #: boots again with its defaults), until its idle timeout.
+    session_exit: bool = False
 
     def __post_init__(self) -> None:
         cob.check_node_id(self.node_id)
@@ -396,8 +400,11 @@ class Cia402Drive(CanopenSlave):
             self.causes.discard(cia402.ERR_HEARTBEAT)
 
     def sync_window_ns(self) -> int:
-        """No SYNC for this long while enabled is the SYNC loss fault."""
-        if self.cfg.mode == "lockstep":
+        """No SYNC for this long while enabled is the SYNC loss fault (lockstep: the
+        lockstep timeout while the master paces the cycle, NMT OPERATIONAL; once it has
+        ended the session no SYNC is coming, and a stop ramp goes on, on the drive's own
+        timer, as in real time)."""
+        if self.cfg.mode == "lockstep" and self.nmt is NmtState.OPERATIONAL:
             return round(self.cfg.lockstep_timeout * 1e9)
         o = self.objects
         return int(o.get(eds.SYNC_LOSS_PERIODS)) * int(o.get(eds.CYCLE_PERIOD)) * 1000

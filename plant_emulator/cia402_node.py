@@ -13,11 +13,13 @@ during the run; ``--duration`` caps it at round(duration / dt) ticks (the drive 
 serving the protocol). In real time lateness_ns is the SYNC's receive instant against the
 first SYNC's + k dt (0 in lockstep).
 
-The node ends when the master ends the session (NMT enter pre-operational / stop / reset
-after the drive has been in OPERATION ENABLED; a stop ramp still braking finishes first),
-when the record is complete and no SYNC came for 1 s, after `idle_exit` s without any
-frame, or on SIGTERM / SIGINT. Exit code 1 if any fault reaction ran (or the drive idled
-out without ever being enabled), else 0.
+The node ends, with `session_exit` (the harness's ``--exit-on-session-end``), when the
+master ends the session (NMT enter pre-operational / stop / reset after the drive has been
+in OPERATION ENABLED; a stop ramp still braking finishes first); always when the record
+is complete and no SYNC came for 1 s, after `idle_exit` s without any frame, when receive
+errors have lasted BUS_FAIL_S (the bus is gone: exit 1), or on SIGTERM / SIGINT. Exit
+code 1 if any fault reaction ran (or the drive idled out without ever being enabled),
+else 0.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -35,20 +38,24 @@ import can
 from controller.bus import cob, eds
 from controller.bus.cob import CobError, NmtState
 from controller.bus.frames import Mode
-from controller.bus.receiver import RxStats
+from controller.bus.receiver import RxStats, recv_error_text
 from controller.runtime.process import Stop, cpu_times
 from controller.runtime.records import RecordStream, write_json
-from controller.runtime.timing import ClockMap, gc_paused, latency_stats, now_ns
+from controller.runtime.timing import ClockMap, LatencyAccumulator, gc_paused, now_ns
 from plant_emulator.canopen_slave import EmcyEvent, NmtEvent
 from plant_emulator.cia402_drive import RECORD_COLUMNS, Cia402Config, Cia402Drive, StateEvent
 from plant_emulator.cia402_objects import PdoChannel
-from plant_emulator.node import DriveSummary, StoEvent
+from plant_emulator.node import DriveSummary, StoEvent, record_failed
 
 log = logging.getLogger("drive")
 
 SDO_COMMANDS = frozenset(range(7))  # client command specifiers 0..6 (CiA 301)
 END_QUIET_S = 1.0  # after the record is complete: no SYNC this long ends the node
+BUS_FAIL_S = 1.0  # receive errors this long without a frame between: the bus is gone
 MAX_WAIT_S = 0.1
+#: The newest record rows kept in memory (tests, a post-mortem look); the record on disk
+#: has them all and the summary's statistics are streamed, so memory stays flat.
+ROWS_KEPT = 1024
 
 
 @dataclass(frozen=True)
@@ -124,7 +131,13 @@ class Cia402Node:
         # the heartbeat producer is the bus's periodic send (none for the warm-up)
         self.drive = Cia402Drive(cfg, self._send, bus if heartbeat else None, self.log, od)
         self.clock = ClockMap()
-        self.rows: list[tuple[Any, ...]] = []
+        self.rows: deque[tuple[Any, ...]] = deque(maxlen=ROWS_KEPT)
+        self.ticks = 0  # record rows produced
+        self.compute = LatencyAccumulator()
+        self.lateness = LatencyAccumulator()
+        self.rtt = LatencyAccumulator()
+        self.fb_tx: dict[int, int] = {}  # tick -> TPDO send instant, the newest 256 ticks
+        self.in_time = 0
         self.record: RecordStream | None = None
         self.cap: int | None = None
         self.misses = 0
@@ -142,6 +155,8 @@ class Cia402Node:
         self.own: set[int] = set()
         self.version = -1
         self.stop_requested = False  # set from another thread (tests): end the loop
+        self.recv_failing_since: int | None = None  # first of consecutive recv errors
+        self.recv_error = ""
 
     # ------------------------------------------------------------------ bus
 
@@ -285,9 +300,19 @@ class Cia402Node:
         d = self.drive
         if self.cap is None and self.cfg.duration is not None:
             self.cap = round(self.cfg.duration / d.dt)
-        if self.cap is not None and len(self.rows) >= self.cap:
+        if self.cap is not None and self.ticks >= self.cap:
             return
         self.rows.append(row)
+        self.ticks += 1
+        tick, cmd_tick, cmd_rx = row[0], row[7], row[14]
+        self.compute.add(row[13])
+        self.lateness.add(row[11])
+        self.fb_tx[tick] = row[12]
+        self.fb_tx.pop(tick - 256, None)
+        if cmd_rx >= 0 and cmd_tick in self.fb_tx:
+            self.rtt.add(cmd_rx - self.fb_tx[cmd_tick])
+        if not row[8]:
+            self.in_time += 1
         if row[8] and row[9] == Mode.RUN:  # late in OPERATION ENABLED: a deadline miss
             self.misses += 1
             if len(self.late_ticks) < 1000:
@@ -312,7 +337,7 @@ class Cia402Node:
         return self.cfg.lockstep_timeout if self.cfg.mode == "lockstep" else END_QUIET_S
 
     def _record_complete(self) -> bool:
-        return self.cap is not None and len(self.rows) >= self.cap
+        return self.cap is not None and self.ticks >= self.cap
 
     def _end(self, now: int) -> str:
         d = self.drive
@@ -324,6 +349,10 @@ class Cia402Node:
         if self._record_complete() and d.last_sync_ns is not None and \
                 now - d.last_sync_ns > self._quiet_s() * 1e9:
             return f"record complete and no SYNC for {self._quiet_s():g} s"
+        if self.recv_failing_since is not None and not d.ramp_active and \
+                not d.free_running and now - self.recv_failing_since > BUS_FAIL_S * 1e9:
+            return f"the bus failed: receive errors for {BUS_FAIL_S:g} s, last: " \
+                   f"{self.recv_error}"
         if now - self.last_frame_ns > self.cfg.idle_exit * 1e9:
             return f"no frame for {self.cfg.idle_exit:g} s"
         return ""
@@ -334,7 +363,18 @@ class Cia402Node:
 
     def step(self, timeout: float) -> str:
         """Receive (up to `timeout` s), handle, run the timers; the end reason or ""."""
-        msg = self.bus.recv(timeout)
+        try:
+            msg = self.bus.recv(timeout)
+        except (can.CanError, OSError) as exc:  # counted, one line: never a traceback
+            msg = None
+            self.recv_error = recv_error_text(exc)
+            self.rx.reject("RecvError", f"bus receive failed: {self.recv_error}")
+            if self.recv_failing_since is None:
+                self.recv_failing_since = now_ns()
+            else:
+                time.sleep(min(timeout, 0.001))  # a persistent error: do not spin
+        else:
+            self.recv_failing_since = None
         now = now_ns()
         if msg is not None:
             self.handle(msg, now)
@@ -367,7 +407,7 @@ class Cia402Node:
         except Stop:
             self.stopped_early = True
             self.end_reason = "stopped by signal"
-            self.log.warning("drive: stopped by signal after %d ticks", len(self.rows))
+            self.log.warning("drive: stopped by signal after %d ticks", self.ticks)
         finally:
             self.loop_s = time.monotonic() - t0
             self.drive.node.nmt.stop_heartbeat()
@@ -404,17 +444,12 @@ class Cia402Node:
 
     def open_record(self, path: Path | None) -> None:
         if path is not None:
-            self.record = RecordStream(path, RECORD_COLUMNS)
+            self.record = RecordStream(path, RECORD_COLUMNS, on_error=record_failed)
 
     # ------------------------------------------------------------------ outputs
 
     def summary(self) -> Cia402Summary:
         d = self.drive
-        cols = list(zip(*self.rows, strict=True)) if self.rows else [[]] * len(RECORD_COLUMNS)
-        col = dict(zip(RECORD_COLUMNS, cols, strict=True))
-        fb_tx = {k: f for k, f in zip(col["tick"], col["fb_tx_ns"], strict=True)}
-        rtt = [r - fb_tx[c] for r, c in zip(col["cmd_rx_ns"], col["cmd_tick"], strict=True)
-               if r >= 0 and c in fb_tx]
         user, sys_ = cpu_times()
         sto = StoEvent(*d.first_fault) if d.first_fault is not None else None
         tx = dict(d.tx_counts)
@@ -423,19 +458,20 @@ class Cia402Node:
         return Cia402Summary(
             node="drive", rate_hz=1.0 / d.dt, stopped_early=self.stopped_early,
             final_mode=d.mode.name, rx=self.rx.stats, tx=tx,
-            compute_us=latency_stats(col["compute_ns"]), cpu_user_s=user, cpu_sys_s=sys_,
+            compute_us=self.compute.stats(), cpu_user_s=user, cpu_sys_s=sys_,
             loop_s=self.loop_s, wall_s=time.monotonic() - self.t_start,
-            mode=self.cfg.mode, ticks=len(self.rows), ticks_planned=self.cap or 0,
+            mode=self.cfg.mode, ticks=self.ticks, ticks_planned=self.cap or 0,
             deadline_misses=self.misses, late_ticks=list(self.late_ticks), sto=sto,
-            wakeup_lateness_us=latency_stats(col["lateness_ns"]), rtt_us=latency_stats(rtt),
-            commands_in_time=sum(1 for late in col["late"] if not late),
+            wakeup_lateness_us=self.lateness.stats(), rtt_us=self.rtt.stats(),
+            commands_in_time=self.in_time,
             node_id=self.cfg.node_id, period_s=d.dt, final_state=d.state.label,
             final_nmt=d.nmt.name, end_reason=self.end_reason,
             faults=sum(1 for e in d.emcy if e.code), emcy=list(d.emcy),
             nmt=list(d.nmt_events), states=list(d.states), sync=SyncStats(**self.sync),
             rx_ignored=dict(self.rx.ignored), sdo_requests=d.sdo_requests,
             sdo_aborts=d.sdo_aborts, enable_refusals=d.enable_refusals,
-            free_run_ticks=d.free_ticks)
+            free_run_ticks=d.free_ticks,
+            record_error=self.record.error if self.record is not None else None)
 
     def finish(self, summary: Path | None) -> None:
         """Close the record (complete), write the summary, log the receive statistics."""
@@ -450,7 +486,8 @@ class Cia402Node:
 
     def exit_code(self) -> int:
         """1 if a fault reaction ran, or the drive idled out never enabled; else 0."""
-        if self.drive.faulted:
+        if self.drive.faulted or self.end_reason.startswith("the bus failed") or \
+                (self.record is not None and self.record.error):
             return 1
         if self.end_reason.startswith("no frame") and not self.drive.ever_enabled:
             return 1

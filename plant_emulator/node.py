@@ -30,6 +30,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -38,7 +39,7 @@ import can
 
 from controller.bus import frames, schedule
 from controller.bus.counters import unwrap_tick
-from controller.bus.receiver import Receiver
+from controller.bus.receiver import Receiver, recv_error_text
 from controller.bus.report import NodeSummary
 from controller.bus.schedule import MAX_LOOP_RATE_HZ
 from controller.runtime.process import Stop, cpu_times
@@ -46,10 +47,10 @@ from controller.runtime.records import RecordStream, write_json
 from controller.runtime.timing import (
     LOCKSTEP_WINDOW_S,
     ClockMap,
+    LatencyAccumulator,
     LatencyStats,
     Schedule,
     gc_paused,
-    latency_stats,
     now_ns,
     wait_until,
 )
@@ -59,6 +60,9 @@ from plant_emulator.stepper import Plant, PlantState
 log = logging.getLogger("drive")
 
 Mode = Literal["realtime", "lockstep"]
+#: The newest record rows kept in memory (tests, a post-mortem look); the record on disk
+#: has them all and the summary's statistics are streamed, so memory stays flat.
+ROWS_KEPT = 1024
 
 RECORD_COLUMNS = ("tick", "t", "x", "v", "z", "u_applied", "F", "cmd_tick", "late", "mode",
                   "wake_ns", "lateness_ns", "fb_tx_ns", "compute_ns", "cmd_rx_ns")
@@ -140,6 +144,7 @@ class DriveSummary(NodeSummary):
     wakeup_lateness_us: LatencyStats | None = None
     rtt_us: LatencyStats | None = None
     commands_in_time: int = 0
+    record_error: str | None = None  # the record stopped (ENOSPC ...): errno and file
 
 
 class Drive:
@@ -253,6 +258,11 @@ class Drive:
 # ------------------------------------------------------------------------ the loop
 
 
+def record_failed(error: str) -> None:
+    """A drive's record stopped (ENOSPC ...): one line; the run goes on, exit code 1."""
+    log.error("drive: the record stopped: %s; the run goes on, exit code 1", error)
+
+
 class DriveNode:
     """The drive emulator on a bus: real-time or lockstep loop, record, summary."""
 
@@ -260,7 +270,12 @@ class DriveNode:
         self.bus, self.cfg = bus, cfg
         self.drive = Drive(cfg)
         self.plant = Plant(cfg.plant)
-        self.rows: list[tuple[object, ...]] = []
+        self.rows: deque[tuple[object, ...]] = deque(maxlen=ROWS_KEPT)
+        self.ticks = 0  # record rows produced (the record on disk has them all)
+        self.compute = LatencyAccumulator()
+        self.lateness = LatencyAccumulator()
+        self.rtt = LatencyAccumulator()
+        self.in_time = 0
         self.record: RecordStream | None = None
         self.tx_counts = {"FEEDBACK": 0, "DRIVE_STATUS": 0}
         self.status_alive = 0
@@ -286,7 +301,7 @@ class DriveNode:
     def open_record(self, path: Path | None) -> None:
         """Stream the per-tick record to `path` during the run."""
         if path is not None:
-            self.record = RecordStream(path, RECORD_COLUMNS)
+            self.record = RecordStream(path, RECORD_COLUMNS, on_error=record_failed)
 
     def _send(self, frame: frames.Frame, name: str) -> None:
         self.bus.send(can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
@@ -294,10 +309,20 @@ class DriveNode:
         self.tx_counts[name] += 1
 
     def _poll(self, timeout: float) -> None:
-        msg = self.bus.recv(timeout)
+        msg = self._recv(timeout)
         while msg is not None:
             self.drive.on_message(msg)
-            msg = self.bus.recv(0.0)
+            msg = self._recv(0.0)
+
+    def _recv(self, timeout: float) -> can.Message | None:
+        """`bus.recv`; a receive error (a datagram that is no CAN frame, the interface
+        down) is counted as rejected RecvError and logged in one line, never a traceback:
+        the drive's own supervision (command timeout: safe torque off) covers a bus gone."""
+        try:
+            return self.bus.recv(timeout)
+        except (can.CanError, OSError) as exc:
+            self.drive.rx.reject("RecvError", f"bus receive failed: {recv_error_text(exc)}")
+            return None
 
     def _publish(self, k: int, s: PlantState) -> int:
         """FEEDBACK(k) (and DRIVE_STATUS on its phase); returns the instant just before
@@ -349,6 +374,12 @@ class DriveNode:
                 row = (k, s.t, s.x, s.v, s.z, force, friction, cmd_tick, int(late),
                        int(self.drive.mode), wake, lateness, fb_tx, fb_tx - wake, rx_ns)
                 self.rows.append(row)
+                self.ticks += 1
+                self.compute.add(fb_tx - wake)
+                self.lateness.add(lateness)
+                if rx_ns >= 0:
+                    self.in_time += 1
+                    self.rtt.add(rx_ns - fb_tx)
                 s = self.plant.advance(s, force, dt)
                 if k + 1 < n:
                     wake = next_wake
@@ -360,7 +391,7 @@ class DriveNode:
                     self.record.pump()
         except Stop:
             self.stopped_early = True
-            log.warning("drive: stopped by signal after %d of %d ticks", len(self.rows), n)
+            log.warning("drive: stopped by signal after %d of %d ticks", self.ticks, n)
         finally:
             self.loop_s = time.monotonic() - t0
 
@@ -378,20 +409,17 @@ class DriveNode:
     # ---------------------------------------------------------------- outputs
 
     def summary(self) -> DriveSummary:
-        cols = list(zip(*self.rows, strict=True)) if self.rows else [[]] * len(RECORD_COLUMNS)
-        col = dict(zip(RECORD_COLUMNS, cols, strict=True))
-        rx_ns = [r for r in col["cmd_rx_ns"] if r >= 0]
-        rtt = [r - f for r, f in zip(col["cmd_rx_ns"], col["fb_tx_ns"], strict=True) if r >= 0]
         user, sys_ = cpu_times()
         return DriveSummary(
             node="drive", rate_hz=self.cfg.rate_hz, stopped_early=self.stopped_early,
             final_mode=self.drive.mode.name, rx=self.drive.rx.stats, tx=dict(self.tx_counts),
-            compute_us=latency_stats(col["compute_ns"]), cpu_user_s=user, cpu_sys_s=sys_,
+            compute_us=self.compute.stats(), cpu_user_s=user, cpu_sys_s=sys_,
             loop_s=self.loop_s, wall_s=time.monotonic() - self.t_start,
-            mode=self.cfg.mode, ticks=len(self.rows), ticks_planned=self.cfg.n_ticks,
+            mode=self.cfg.mode, ticks=self.ticks, ticks_planned=self.cfg.n_ticks,
             deadline_misses=self.misses, late_ticks=list(self.late_ticks),
-            sto=self.drive.sto_event, wakeup_lateness_us=latency_stats(col["lateness_ns"]),
-            rtt_us=latency_stats(rtt), commands_in_time=len(rx_ns))
+            sto=self.drive.sto_event, wakeup_lateness_us=self.lateness.stats(),
+            rtt_us=self.rtt.stats(), commands_in_time=self.in_time,
+            record_error=self.record.error if self.record is not None else None)
 
     def finish(self, summary: Path | None) -> None:
         """Close the record (complete), write the summary, log the receive statistics."""
@@ -404,4 +432,5 @@ class DriveNode:
 
     def exit_code(self) -> int:
         """1 if the drive went to safe torque off during the run, else 0."""
-        return 1 if self.drive.sto_events else 0
+        return 1 if self.drive.sto_events or (self.record is not None and
+                                              self.record.error) else 0

@@ -423,7 +423,8 @@ def drive_args(cfg: HilConfig, startup_s: float | None = None) -> list[str]:
         idle = idle_exit_s(cfg, cfg.startup_timeout if startup_s is None else startup_s)
         return ["-m", "plant_emulator", "--drive", "cia402", "--node-id", str(cfg.node_id),
                 "--mode", cfg.mode, "--duration", repr(s.duration), "--variant", s.variant,
-                "--idle-exit", repr(idle), *window, *override_args(s, "plant")]
+                "--idle-exit", repr(idle), "--exit-on-session-end", *window,
+                *override_args(s, "plant")]
     args = ["-m", "plant_emulator", "--mode", cfg.mode, "--rate", repr(s.rate_hz),
             "--duration", repr(s.duration), "--variant", s.variant,
             "--cmd-timeout-cycles", str(cfg.cmd_timeout_cycles), "--spin-us", repr(cfg.spin),

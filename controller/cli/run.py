@@ -25,6 +25,7 @@ from controller.cli.errors import EXIT_CODES_HELP, EXIT_USAGE, PROG, CliError
 from controller.drives.base import DriveError
 from controller.node import ControllerNode, Limits, NodeConfig, parse_overrun
 from controller.runtime.process import run_node
+from controller.runtime.records import OutputError
 from controller.runtime.timing import LOCKSTEP_WINDOW_S
 
 PROFILES = ("friction-hil", "cia402")
@@ -39,7 +40,7 @@ FILE_DEFAULTS: dict[str, Any] = {
     "force_limit": Limits.force, "x_min": Limits.x_min, "x_max": Limits.x_max,
     "v_max": Limits.v_max, "stale_cycles": 10, "drive_heartbeat": 0.1,
     "drive_heartbeat_timeout": 0.35, "master_heartbeat": 0.1,
-    "master_heartbeat_timeout": 0.35, "rpdo_timeout_cycles": 10,
+    "master_heartbeat_timeout": 0.35, "rpdo_timeout_cycles": 10, "torque_tolerance": 1.0,
 }
 
 
@@ -160,7 +161,7 @@ def _cia402_settings(a: argparse.Namespace) -> Any:
         ms(a.master_heartbeat, "master_heartbeat"),
         ms(a.master_heartbeat_timeout, "master_heartbeat_timeout"),
         a.rpdo_timeout_cycles, fault_reset=bool(a.fault_reset), lockstep=a.lockstep,
-        lockstep_timeout_s=a.lockstep_timeout)
+        lockstep_timeout_s=a.lockstep_timeout, torque_tolerance_n=a.torque_tolerance)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -173,7 +174,14 @@ def cmd_run(args: argparse.Namespace) -> int:
             if value is not None:
                 raise CliError(f"{flag} is for --drive cia402 (this run uses {a.drive})")
     try:
-        limits = Limits(a.force_limit, a.x_min, a.x_max, a.v_max)
+        wire = {}
+        if a.drive == "cia402":  # the limits against what CST's objects carry
+            settings = _cia402_settings(a)
+            od = settings.object_dictionary()
+            from controller.drives.cia402 import wire_of_objects
+
+            wire = {"wire": wire_of_objects(settings.axis_scaling(od, 0.0))}
+        limits = Limits(a.force_limit, a.x_min, a.x_max, a.v_max, **wire)
         cfg = NodeConfig(spec, round(duration * spec.rate_hz) if duration is not None
                          else None, a.stale_cycles, a.stale_timeout, limits, a.idle_exit,
                          dict(parse_overrun(o) for o in a.overrun),
@@ -181,8 +189,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         period_ns = round(1e9 * cfg.dt)
         drive_factory = None
         if a.drive == "cia402":
-            settings = _cia402_settings(a)
-            od = settings.object_dictionary()
             scaling = settings.axis_scaling(od, limits.force)
             from controller.drives.cia402 import Cia402Drive, wire_of
 
@@ -206,3 +212,5 @@ def cmd_run(args: argparse.Namespace) -> int:
     except DriveError as exc:
         print(f"{PROG} run: error: the drive could not be brought up: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except OutputError as exc:
+        raise CliError(str(exc)) from None

@@ -31,6 +31,7 @@ drive faulted, is the re-arm.
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -41,7 +42,7 @@ import can
 from controller.bus import cia402, cob
 from controller.bus.cia402 import AxisScaling, Command, State
 from controller.bus.pdo import PdoError
-from controller.bus.receiver import RxStats
+from controller.bus.receiver import RxStats, recv_error_text
 from controller.drives.base import DriveError, NodeState, Sample, WireRange
 from controller.drives.canopen_setup import Cia402Settings, Configured, configure
 from controller.runtime.timing import ClockMap, now_ns
@@ -58,6 +59,76 @@ def wire_of(scaling: AxisScaling) -> WireRange:
     top = cia402.INT32_MAX / scaling.increments_per_m
     return WireRange(top, top, scaling.max_force_n,
                      "0x6064 / 0x606C (int32 increments) / 0x6071 up to 0x6072")
+
+
+class SyncThread:
+    """The master's periodic SYNC where the interface has no kernel timer (SocketCAN's
+    broadcast manager keeps time by itself): a thread on absolute deadlines t0 + n dt that
+    never releases a burst. python-can's thread-timed `send_periodic` catches up on every
+    SYNC it missed (after a 2 s SIGSTOP it sent 201 within 20 ms, and the drive ran its
+    plant 200 ticks); this one, waking a period or more late, skips the SYNCs it missed
+    (the counter goes on with the next one sent, so the drive sees no gap: a real drive
+    would have held the torque) and records the stall; one longer than `tolerated_s` is
+    reported in `stall_s` (the master latches it)."""
+
+    def __init__(self, bus: can.BusABC, period_s: float, overflow: int,
+                 tolerated_s: float) -> None:
+        self.bus, self.dt, self.overflow, self.tolerated = bus, period_s, overflow, tolerated_s
+        self.sent = 0
+        self.skipped = 0
+        self.max_late_s = 0.0
+        self.stall_s: float | None = None  # the first stall beyond `tolerated_s`
+        self.error: str | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="sync", daemon=True)
+
+    def start(self) -> SyncThread:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(1.0)
+
+    def _run(self) -> None:
+        counter, n = 0, 0
+        t0 = time.perf_counter()
+        while not self._stop.is_set():
+            due = t0 + n * self.dt
+            wait = due - time.perf_counter()
+            if wait > 0 and self._stop.wait(wait):
+                return
+            late = time.perf_counter() - due
+            self.max_late_s = max(self.max_late_s, late)
+            if late >= self.dt:  # woke a period or more late: skip, never catch up
+                missed = int(late // self.dt)
+                self.skipped += missed
+                n += missed
+                if late > self.tolerated and self.stall_s is None:
+                    self.stall_s = late
+            if self.overflow:
+                counter = counter % self.overflow + 1
+            try:
+                self.bus.send(can.Message(arbitration_id=cob.SYNC_ID, is_extended_id=False,
+                                          data=cob.sync_data(counter if self.overflow
+                                                             else None)))
+            except (can.CanError, OSError) as exc:
+                self.error = str(exc)
+                if self.stall_s is None:
+                    log.error("controller: cannot send SYNC: %s", exc)
+            else:
+                self.sent += 1
+            n += 1
+
+
+def wire_of_objects(scaling: AxisScaling) -> WireRange:
+    """What CST's objects can carry at all (before the torque limit is set): int32
+    increments of position and velocity, 0x6072 up to 32767 per mille of 0x6076."""
+    top = cia402.INT32_MAX / scaling.increments_per_m
+    return WireRange(top, top, cia402.INT16_MAX * scaling.newton_per_permille,
+                     "0x6064 / 0x606C (int32 increments) / 0x6072 (int16 per mille of the "
+                     "rated torque 0x6076)")
 
 
 @dataclass
@@ -96,11 +167,13 @@ class Cia402Drive:
         self._stats = RxStats()
         self._tx = {"RPDO1": 0, "SYNC": 0, "NMT": 0}
         self.sync_task: Any = None
+        self.sync_thread: SyncThread | None = None  # kept after the stop (summary)
         self.heartbeat_task: Any = None
         self.network: Any = None
         self.syncs = 0  # SYNCs of the session so far
         self.last_counter: int | None = None
-        self.sync_counter = 0  # the next counter the master sends (lockstep)
+        self.sync_counter = 0  # the counter the master sent last (lockstep)
+        self._echoed = False  # the echo of that SYNC came back (udp)
         self.tick0_sync: int | None = None  # the SYNC of tick 0
         self.cycle: _Cycle | None = None
         self.controlword = Command.DISABLE_VOLTAGE.word
@@ -113,6 +186,9 @@ class Cia402Drive:
         self.shutdown_pending = False
         self.session_over = False
         self.tick: int | None = None
+        #: the torques [per mille] of the last two RPDOs: what the drive may apply now
+        self.sent_torque: list[int] = [0, 0]
+        self.torque_tol = settings.torque_tolerance_n / scaling.newton_per_permille
 
     # -------------------------------------------------------------- the protocol seam
 
@@ -172,9 +248,10 @@ class Cia402Drive:
         try:
             if can_id == cob.SYNC_ID:
                 if not self.s.lockstep:
+                    self._check_sync_thread()
                     self._on_sync(cob.decode_sync(data), msg)
                 else:
-                    self._stats.ignored_own += 1  # our own SYNC (the udp transport echoes)
+                    self._on_lockstep_sync(cob.decode_sync(data))
                 return None
             if cfg is not None and can_id == cfg.tpdo1_id:
                 return self._on_tpdo(1, cfg.tpdo1.decode(data), msg, rx_ns)
@@ -201,6 +278,8 @@ class Cia402Drive:
 
     def command(self, tick: int, force: float) -> None:
         assert self.cfg is not None
+        if self.session_over:
+            return  # the session ended in this cycle (a fault seen in its feedback)
         word = Command.ENABLE_OPERATION.word if not self.shutdown_pending else \
             cia402.DISABLE_OPERATION.word
         self._send_rpdo(word, self.scaling.torque_permille(force))
@@ -214,9 +293,22 @@ class Cia402Drive:
     def next_timer_ns(self, now: int, node: NodeState) -> int | None:
         if self.last_heartbeat_ns is None or self.session_over:
             return None
+        if isinstance(self.sync_task, SyncThread):  # its stall flag is read every period
+            return min(now + self.period_ns, self.last_heartbeat_ns
+                       + self.s.drive_heartbeat_window_ms * 1_000_000)
         return self.last_heartbeat_ns + self.s.drive_heartbeat_window_ms * 1_000_000
 
+    def _check_sync_thread(self) -> None:
+        task = self.sync_task
+        stall = getattr(task, "stall_s", None)
+        if stall is not None and not self.session_over:
+            self._peer(f"the master's SYNC thread stalled for {stall * 1e3:.0f} ms (more "
+                       f"than the {self.s.rpdo_timeout_periods} periods the drive's RPDO "
+                       f"timeout tolerates); {task.skipped} SYNC(s) skipped, none sent as "
+                       "a burst")
+
     def on_timer(self, now: int, node: NodeState) -> None:
+        self._check_sync_thread()
         if (self.last_heartbeat_ns is not None and not self.session_over
                 and now - self.last_heartbeat_ns > self.s.drive_heartbeat_window_ms * 1e6):
             self._peer(f"no heartbeat from the drive for "
@@ -265,6 +357,7 @@ class Cia402Drive:
     def _send_rpdo(self, controlword: int, torque: int) -> None:
         assert self.cfg is not None
         self.controlword = controlword
+        self.sent_torque = [self.sent_torque[1], torque]
         self._send(self.cfg.rpdo_id, self.cfg.rpdo.encode(controlword, torque), "RPDO1")
 
     def _send_nmt(self, command: cob.NmtCommand) -> None:
@@ -285,7 +378,14 @@ class Cia402Drive:
                         is_extended_id=False), self.s.master_heartbeat_ms / 1e3)
 
     def _start_sync(self) -> None:
-        self.sync_task = self.bus.send_periodic(self._sync_frames(), self.dt)
+        """SocketCAN: the kernel's broadcast manager; elsewhere `SyncThread` (no bursts;
+        a stall of more periods than the drive's RPDO timeout is a fault)."""
+        if type(self.bus).__name__ == "SocketcanBus":
+            self.sync_task = self.bus.send_periodic(self._sync_frames(), self.dt)
+        else:
+            overflow = self.cfg.sync_overflow if self.cfg else 0
+            self.sync_task = self.sync_thread = SyncThread(
+                self.bus, self.dt, overflow, self.s.rpdo_timeout_periods * self.dt).start()
 
     def _send_sync(self) -> None:
         """Lockstep: one SYNC now (with the next counter); a new cycle begins."""
@@ -294,6 +394,7 @@ class Cia402Drive:
         if overflow:
             self.sync_counter = self.sync_counter % overflow + 1
             counter = self.sync_counter
+        self._echoed = False
         self._send(cob.SYNC_ID, cob.sync_data(counter), "SYNC")
         self._new_cycle(1, now_ns())
 
@@ -305,17 +406,41 @@ class Cia402Drive:
             log.warning("controller: rejected %s [%s]", detail, reason)
 
     def _on_sync(self, counter: int | None, msg: can.Message) -> None:
-        self._stats.accepted += 1
-        step = 1
+        """A SYNC on the bus: the master's own (its periodic source) starts a cycle. The
+        master knows the counter it sends next, so any other counter (a second SYNC
+        producer, SYNCs of ours lost) is a named fault and never moves the tick."""
         overflow = self.cfg.sync_overflow if self.cfg else 0
-        if counter is not None and self.last_counter is not None and overflow:
-            step = (counter - self.last_counter) % overflow or overflow
-            if step > 1:
-                self._stats.lost += step - 1
-                self._stats.skips += 1
+        if overflow:
+            expected = self.last_counter % overflow + 1 if self.last_counter is not None \
+                else 1
+            if counter != expected:
+                self._foreign_sync(counter, expected)
+                return
+        self._stats.accepted += 1
         self.last_counter = counter
         kernel = self.clock.to_mono_ns(msg.timestamp) if msg.timestamp else now_ns()
-        self._new_cycle(step, kernel)
+        self._new_cycle(1, kernel)
+
+    def _on_lockstep_sync(self, counter: int | None) -> None:
+        """Lockstep: the master sends every SYNC itself, so the only SYNC it may see is
+        the echo of the one it sent last (the udp transport echoes); any other counter is
+        a SYNC the master did not send."""
+        overflow = self.cfg.sync_overflow if self.cfg else 0
+        if not overflow or (counter == self.sync_counter and not self._echoed):
+            self._echoed = True
+            self._stats.ignored_own += 1
+            return
+        self._foreign_sync(counter, None)
+
+    def _foreign_sync(self, counter: int | None, expected: int | None) -> None:
+        self._reject("ForeignSync", f"SYNC with counter {counter}"
+                     + (f", the master's next is {expected}" if expected is not None else
+                        f", the master sent {self.sync_counter} last"))
+        if not self.session_over:
+            self._peer(f"a SYNC the master did not send (counter {counter}"
+                       + (f", expected {expected}" if expected is not None else "")
+                       + "): a second SYNC producer on the bus, or the master's own SYNCs "
+                       "lost; the cycle is no longer the master's")
 
     def _new_cycle(self, step: int, kernel_ns: int) -> None:
         c = self.cycle
@@ -346,11 +471,26 @@ class Cia402Drive:
         if self.tick0_sync is None:
             return None  # still walking (`_walk` reads the cycle)
         assert c.position is not None
+        self._check_torque(c.torque)
         tick = c.sync - self.tick0_sync
         self.tick = tick
         kernel = self.clock.to_mono_ns(msg.timestamp) if msg.timestamp else rx_ns
         return Sample(tick, self.scaling.metres(c.position), self.scaling.metres(c.velocity),
                       rx_ns, kernel)
+
+    def _check_torque(self, actual: int) -> None:
+        """What the drive applies (torque actual 0x6077, sampled at this SYNC) must be the
+        master's command (the RPDO before this SYNC, or the one before it if that came
+        late) within the axis file's tolerance: else another RPDO, a lifted 0x6072 or a
+        drive not following is driving the axis."""
+        if self.session_over or self.state is not State.OPERATION_ENABLED:
+            return
+        if all(abs(actual - sent) > self.torque_tol for sent in self.sent_torque):
+            npp = self.scaling.newton_per_permille
+            self._peer(f"the drive applies {actual * npp:.2f} N (0x6077 = {actual} per "
+                       f"mille), the master commanded {self.sent_torque[1] * npp:.2f} N "
+                       f"(tolerance {self.s.torque_tolerance_n:g} N): another RPDO on the "
+                       "bus, or the drive's torque limit changed?")
 
     def _on_statusword(self, word: int) -> None:
         state = cia402.state_of(word)
@@ -362,6 +502,11 @@ class Cia402Drive:
                 state is not State.OPERATION_ENABLED:
             self._peer(f"the drive left OPERATION ENABLED: statusword 0x{word:04X} "
                        f"({state.label if state else 'no state'})")
+        elif self.tick0_sync is not None and not self.session_over and \
+                word & cia402.Sw.INTERNAL_LIMIT:
+            self._peer(f"the drive reports an internal limit active (statusword "
+                       f"0x{word:04X}, bit 11): it does not apply the master's command "
+                       "(the master never commands beyond 0x6072)")
 
     def _on_emcy(self, e: cob.Emcy) -> None:
         self._stats.accepted += 1
@@ -399,7 +544,7 @@ class Cia402Drive:
         step_s = self.s.window(self.s.step_timeout_s)
         deadline_boot = time.monotonic() + self.s.window(max(1.0, 50 * self.dt))
         while True:
-            msg = self.bus.recv(0.05)
+            msg = self._recv(0.05)
             now = time.monotonic()
             if msg is not None:
                 self.on_frame(msg, now_ns())
@@ -473,6 +618,12 @@ class Cia402Drive:
         self._receive_until(lambda: self.state is not State.OPERATION_ENABLED, wait)
         log.info("controller: drive statusword 0x%04X (%s) after disable operation",
                  self.statusword or 0, self.state.label if self.state else "no state")
+        if self.state is State.OPERATION_ENABLED:
+            log.error("controller: the drive is still in OPERATION ENABLED %.0f ms after "
+                      "disable operation (another master's RPDO?)", wait * 1e3)
+            self._peer(f"the drive stayed in OPERATION ENABLED {wait * 1e3:.0f} ms after "
+                       "disable operation (statusword "
+                       f"0x{self.statusword or 0:04X}): another RPDO on the bus?")
         self._send_nmt(cob.NmtCommand.ENTER_PRE_OPERATIONAL)
         if self.sync_task is not None:
             self.sync_task.stop()
@@ -481,9 +632,19 @@ class Cia402Drive:
     def _receive_until(self, done: Callable[[], bool], seconds: float) -> None:
         end = time.monotonic() + seconds
         while not done() and time.monotonic() < end:
-            msg = self.bus.recv(max(0.0, end - time.monotonic()))
+            msg = self._recv(max(0.0, end - time.monotonic()))
             if msg is not None:
                 self.on_frame(msg, now_ns())
+
+    def _recv(self, timeout: float) -> can.Message | None:
+        """`bus.recv` outside the node's loop (enabling, the shutdown): a receive error
+        is counted and logged in one line (rejected RecvError), as a frame not received."""
+        try:
+            return self.bus.recv(timeout)
+        except (can.CanError, OSError) as exc:
+            self._reject("RecvError", f"bus receive failed: {recv_error_text(exc)}")
+            time.sleep(min(timeout, 0.001))
+            return None
 
 
 def summary_extra(drive: Cia402Drive) -> dict[str, object]:
@@ -492,5 +653,6 @@ def summary_extra(drive: Cia402Drive) -> dict[str, object]:
             "statusword": drive.statusword,
             "state": drive.state.label if drive.state else None,
             "sync_overflow": drive.cfg.sync_overflow if drive.cfg else None,
+            "sync_skipped": drive.sync_thread.skipped if drive.sync_thread else 0,
             "torque_limit_permille": drive.scaling.max_torque_permille,
             "newton_per_permille": drive.scaling.newton_per_permille}

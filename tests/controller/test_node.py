@@ -64,6 +64,7 @@ def test_overrun_spec_parses_and_names_bad_input() -> None:
 
 import itertools  # noqa: E402
 import threading  # noqa: E402
+import time  # noqa: E402
 
 import can  # noqa: E402
 from hypothesis import HealthCheck, given, settings  # noqa: E402
@@ -164,7 +165,7 @@ def test_the_controllers_tick_is_always_the_drives(ticks: list[int]) -> None:
         accepted = [t for i, t in enumerate(ticks) if t > max(ticks[:i], default=-1)]
         assert [c.tick for c in commands] == [t % 256 for t in accepted]
         assert w.node.rx.stats.rejected_total == rejected
-        assert len(w.node.rows) == len(accepted)
+        assert w.node.cycles == len(accepted)
     finally:
         w.close()
 
@@ -178,7 +179,7 @@ def test_a_replayed_frame_does_not_move_the_reference() -> None:
         row = w.node.rows[-1]
         w.feedback(100, at=102)
         w.feedback(102, at=103)
-        assert w.node.tick == 102 and len(w.node.rows) == 103
+        assert w.node.tick == 102 and w.node.cycles == 103
         assert w.node.rows[-1][0] == 102 and w.node.rows[-2] is row
         assert w.node.rx.stats.rejected == {"Older": 1}
     finally:
@@ -262,5 +263,158 @@ def test_the_node_sends_zero_force_and_safe_stop_whenever_it_ends(how: str) -> N
         assert last is not None
         assert (cmd.force, cmd.tick) == (0.0, (last + 1) % 256)
         assert status.mode is frames.Mode.SAFE_STOP
+    finally:
+        w.close()
+
+
+# ------------------------------------------------------------ receive errors (issue 15)
+
+from pathlib import Path  # noqa: E402
+
+from tests.udp_datagram import dlc10_datagram, send_datagram, udp_settings  # noqa: E402
+
+
+def _feedback_msg(k: int) -> can.Message:
+    frame = frames.encode_feedback(frames.Feedback(0.0, 0.0, k % 256))
+    return can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
+                       is_extended_id=False)
+
+
+def test_a_malformed_datagram_is_counted_and_the_run_goes_on() -> None:
+    """A "frame" of DLC 10 on the udp bus (python-can raises CanOperationError out of
+    recv): one rejected RecvError, one log line, the run completes all its ticks."""
+    settings = udp_settings()
+    bus, probe = can.Bus(**settings), can.Bus(**settings)
+    node = ControllerNode(bus, NodeConfig(ControlSpec("ramp", "pid", 1000.0), ticks=20,
+                                          idle_exit=2.0))
+
+    def feed() -> None:
+        for k in range(20):
+            if k == 10:
+                send_datagram(settings, dlc10_datagram())
+            probe.send(_feedback_msg(k))
+            time.sleep(0.005)
+
+    feeder = threading.Thread(target=feed, daemon=True)
+    feeder.start()
+    try:
+        node.run()
+        feeder.join(5)
+        assert node.tick == 19 and node.cycles == 20
+        assert node.drive.stats.rejected == {"RecvError": 1}
+        assert not node.latched and node.exit_code() == 0
+    finally:
+        bus.shutdown()
+        probe.shutdown()
+
+
+def test_a_bus_that_keeps_failing_latches_and_ends_the_node(
+        caplog: pytest.LogCaptureFixture) -> None:
+    """recv raising on every call (the interface gone: here python-can's virtual bus shut
+    down under the node): the node latches a fault naming the receive error, ends within
+    about BUS_FAIL_S and exits 1; no traceback."""
+    w = Wire(idle_exit=30.0, stale_cycles=100)
+    feeder = threading.Thread(target=lambda: [
+        (w.probe.send(_feedback_msg(k)), time.sleep(0.002)) for k in range(10)], daemon=True)
+
+    def closer() -> None:
+        while w.node.tick is None or w.node.tick < 9:
+            time.sleep(0.005)
+        w.bus.shutdown()
+
+    stopper = threading.Thread(target=closer, daemon=True)
+    feeder.start()
+    stopper.start()
+    try:
+        t0 = time.monotonic()
+        w.node.run()
+        assert time.monotonic() - t0 < 10
+        assert w.node.latched is frames.Fault.FEEDBACK_STALE  # stale or the bus: first wins
+        ended = [r.message for r in caplog.records if "the bus failed" in r.message]
+        assert len(ended) == 1 and "CanOperationError: Cannot operate on a closed bus" in \
+            ended[0], ended
+        assert w.node.recv_errors >= 2 and w.node.exit_code() == 1
+    finally:
+        w.probe.shutdown()
+
+
+def test_rows_are_not_retained_and_the_summary_is_streamed() -> None:
+    """Issue 15 item 4: 3000 cycles keep only the newest ROWS_KEPT rows in memory; the
+    summary's counts and latency statistics cover all 3000 (streamed)."""
+    from controller.node import ROWS_KEPT
+
+    w = Wire()
+    try:
+        for k in range(3000):
+            w.feedback(k, at=k)
+            if k % 200 == 0:
+                w.sent()  # drain the probe
+        s = w.node.summary()
+        assert len(w.node.rows) == ROWS_KEPT < 3000 and w.node.rows[-1][0] == 2999
+        assert s.cycles == 3000 and s.turnaround_us is not None
+        assert s.turnaround_us.n == 3000 and s.compute_us.n == 3000
+    finally:
+        w.close()
+
+
+def test_disk_full_names_enospc_and_the_file_and_the_record_reads_back(
+        tmp_path: Path) -> None:
+    """Issue 15 item 6: ENOSPC in the record stream (before: a traceback, and the summary
+    said only that the frame logger did not finish). Now the run goes on, controller.json
+    names ENOSPC and the file, the record holds every complete row written before the
+    disk filled, and the exit code is 1."""
+    from controller.runtime.records import read_float_columns, read_json
+    from tests.disk_full import fill_up
+
+    w = Wire()
+    try:
+        w.node.open_record(tmp_path / "controller.csv")
+        assert w.node.record is not None
+        w.node.record.flush_s = 0.0  # a write at every pump: many writes, as in a long run
+        fill_up(w.node.record, limit=20_000)
+        for k in range(400):
+            w.feedback(k, at=k)
+            if k % 100 == 0:
+                w.sent()
+        w.node.finish(tmp_path / "controller.json")
+    finally:
+        w.close()
+    summary = read_json(tmp_path / "controller.json")
+    err = summary["record_error"]
+    assert err.startswith("ENOSPC (No space left on device) writing ") and \
+        str(tmp_path / "controller.csv.part") in err, err
+    back = read_float_columns(tmp_path / "controller.csv")
+    n = len(back["tick"])
+    assert 0 < n < 400 and back["tick"] == [float(k) for k in range(n)]
+    assert (tmp_path / "controller.csv").stat().st_size <= 20_000
+    assert w.node.exit_code() == 1
+
+
+def test_a_foreign_feedback_tick_is_a_named_fault_and_the_tick_never_jumps() -> None:
+    """Issue 15 on the own-frames profile: a second sender's FEEDBACK with tick 150 (a
+    valid frame, its counter 100 ahead) one period after tick 49. Before: accepted as 100
+    frames lost, the tick (and the reference) jumped to 150. Now it is further ahead than
+    the kernel timestamps allow: rejected (Ahead), PEER_FAULT naming it, and the drive's
+    next FEEDBACK (50) is taken as the next tick."""
+    w = Wire(stale_cycles=50)
+
+    def feedback(tick: int, stamp_tick: int) -> None:
+        frame = frames.encode_feedback(frames.Feedback(0.0, 0.0, tick % 256))
+        msg = can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
+                          is_extended_id=False, timestamp=1000.0 + stamp_tick * 1e-3)
+        w.node.on_message(msg, w.t0 + stamp_tick * PERIOD_NS)
+
+    try:
+        for k in range(50):
+            feedback(k, k)
+        feedback(150, 50)  # the stranger's
+        assert w.node.tick == 49
+        assert w.node.latched is frames.Fault.PEER_FAULT
+        assert "a FEEDBACK the drive could not have sent (FEEDBACK tick 150 is 101 ahead" \
+            in w.node.fault_events[0].reason
+        feedback(50, 50)
+        feedback(53, 53)  # three lost: 3 periods passed, accepted
+        assert w.node.tick == 53 and [r[0] for r in w.node.rows][-3:] == [49, 50, 53]
+        assert w.node.rx.stats.rejected == {"Ahead": 1} and w.node.rx.stats.lost == 2
     finally:
         w.close()

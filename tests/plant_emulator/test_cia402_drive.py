@@ -41,10 +41,11 @@ TIMING = ("wake_ns", "lateness_ns", "fb_tx_ns", "compute_ns", "cmd_rx_ns")
 class Rig:
     """The drive node in a thread on a fresh virtual channel, and the master's side."""
 
-    def __init__(self, tmp: Path | None = None, **cfg: object) -> None:
-        channel = f"cia402-{uuid.uuid4().hex}"
-        self.dbus = can.Bus(interface="virtual", channel=channel)
-        self.bus = can.Bus(interface="virtual", channel=channel)
+    def __init__(self, tmp: Path | None = None, bus: dict[str, object] | None = None,
+                 **cfg: object) -> None:
+        settings = bus or {"interface": "virtual", "channel": f"cia402-{uuid.uuid4().hex}"}
+        self.dbus = can.Bus(**settings)  # type: ignore[arg-type]
+        self.bus = can.Bus(**settings)  # type: ignore[arg-type]
         kw = {"mode": "lockstep", "session_exit": False, "idle_exit": 60.0, **cfg}
         self.node = Cia402Node(self.dbus, Cia402Config(NID, **kw))  # type: ignore[arg-type]
         if tmp is not None:
@@ -445,7 +446,7 @@ def test_the_target_acts_one_period_later(rig: Rig) -> None:
     rig.walk()
     targets = [120, -340, 0, 77, 1000, -5000, 6000]  # 6000 > 0x6072: limited to 5000
     outs = [rig.step(0x0F, t) for t in targets]
-    rows = rig.node.rows[1:]
+    rows = list(rig.node.rows)[1:]
     for k, (t, out, row) in enumerate(zip(targets, outs, rows, strict=True), start=1):
         applied = max(-5000, min(5000, t))
         assert out["TPDO2"][1] == applied
@@ -589,7 +590,7 @@ def test_quick_stop_per_option_code(rig: Rig, option: int, end: State) -> None:
         rig.step(0x0F, 1000)
     n = len(rig.node.rows)
     outs = [rig.step(0x02) for _ in range(300)]
-    ramp = rig.node.rows[n:]
+    ramp = list(rig.node.rows)[n:]
     states = [_tpdo_state(o) for o in outs]
     if option == 0:
         assert states[0] is State.SWITCH_ON_DISABLED and ramp[0][COL["u_applied"]] == 0.0
@@ -682,9 +683,12 @@ def test_the_summary_is_strict_json_and_the_record_streams(rig: Rig, tmp_path: P
     assert from_jsonable(DriveSummary, s).ticks == 6  # and as the friction-hil drive's
 
 
-@pytest.mark.parametrize("rig", [{"duration": 0.005}], indirect=True)
+@pytest.mark.parametrize("rig", [{"duration": 0.005, "lockstep_timeout": 1.0}],
+                         indirect=True)
 def test_duration_caps_the_record_and_the_node_ends_a_second_after_the_last_sync(
         rig: Rig) -> None:
+    """In lockstep the quiet time that ends a complete record is the lockstep timeout
+    (here 1 s; a slow master's shutdown is not a gone master)."""
     rig.walk()
     for _ in range(8):
         rig.step(0x0F, 10)
@@ -726,3 +730,169 @@ def test_an_idle_drive_exits_with_its_summary(tmp_path: Path) -> None:
     s = json.loads((tmp_path / "s.json").read_text())
     assert s["end_reason"] == "no frame for 0.5 s" and s["ticks"] == 0
     assert s["tx"]["BOOTUP"] == 1
+
+
+# ------------------------------------------------------------------ receive errors (issue 15)
+
+from tests.udp_datagram import dlc10_datagram, send_datagram, udp_settings  # noqa: E402
+
+
+def test_a_malformed_datagram_is_counted_and_the_drive_serves_on() -> None:
+    """A "frame" of DLC 10 on the udp bus (python-can raises out of recv; before the fix
+    the node died of it with a traceback): one rejected RecvError, and the drive still
+    answers an SDO read after it. (The test's raw client sees the datagram too.)"""
+    settings = udp_settings()
+    dbus, bus = can.Bus(**settings), can.Bus(**settings)  # type: ignore[arg-type]
+    node = Cia402Node(dbus, Cia402Config(NID, mode="lockstep", session_exit=False,
+                                         idle_exit=10.0))
+    thread = threading.Thread(target=node.run, kwargs={"gc_pause": False}, daemon=True)
+    thread.start()
+
+    def answer(can_id: int, timeout: float = 5.0) -> can.Message:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            try:
+                msg = bus.recv(0.1)
+            except can.CanOperationError:
+                continue  # the datagram, as this client receives it
+            if msg is not None and msg.arbitration_id == can_id:
+                return msg
+        raise AssertionError(f"no frame 0x{can_id:03X}")
+
+    try:
+        answer(cob.heartbeat_id(NID))  # the boot-up
+        send_datagram(settings, dlc10_datagram())
+        bus.send(can.Message(arbitration_id=cob.SDO_RX_BASE + NID, is_extended_id=False,
+                             data=bytes((0x40, 0x00, 0x10, 0, 0, 0, 0, 0))))  # read 0x1000
+        reply = answer(cob.SDO_TX_BASE + NID)
+        assert reply.data[0] == 0x43 and int.from_bytes(reply.data[4:8], "little") & \
+            0xFFFF == 402
+        assert node.rx.stats.rejected == {"RecvError": 1}
+    finally:
+        node.stop_requested = True
+        thread.join(10)
+        bus.shutdown()
+        dbus.shutdown()
+    assert node.end_reason == "stop requested" and node.exit_code() == 0
+
+
+def test_a_bus_that_keeps_failing_ends_the_drive_faulted(rig: Rig) -> None:
+    """recv raising on every call (the bus shut down under the node): the node ends with
+    an end reason naming the error, exit 1, no traceback."""
+    rig.walk()
+    rig.dbus.shutdown()
+    rig.thread.join(10)
+    assert not rig.thread.is_alive()
+    assert rig.node.end_reason.startswith("the bus failed"), rig.node.end_reason
+    assert "Cannot operate on a closed bus" in rig.node.end_reason
+    assert rig.node.exit_code() == 1
+
+
+@pytest.mark.parametrize(("index", "sub", "value"), [
+    (eds.MAX_TORQUE, 0, 32767), (eds.HEARTBEAT_CONSUMER, 1, 0),
+    (eds.FAULT_REACTION_OPTION, 0, 0), (eds.SYNC_OVERFLOW, 0, 100)])
+def test_supervision_objects_are_locked_in_operation_enabled(
+        rig: Rig, index: int, sub: int, value: int) -> None:
+    """Issue 15 item 2: a third party's SDO write of the torque limit, the master-heartbeat
+    watchdog, the fault reaction or the SYNC overflow in OPERATION ENABLED was accepted;
+    now SDO abort 0x08000022 (device state), the value unchanged; accepted again once the
+    drive is no longer enabled."""
+    rig.walk()
+    before = rig.sdo(index, sub).raw
+    assert rig.abort_of(index, sub, value) == 0x0800_0022
+    assert rig.sdo(index, sub).raw == before
+    rig.step(0x07)  # disable operation: SWITCHED ON
+    assert rig.abort_of(index, sub, value) is None
+
+
+# ------------------------------------------------------------------ staying on the bus (issue 15)
+
+
+def test_by_default_the_drive_stays_on_the_bus_through_nmt_like_a_real_one(
+        tmp_path: Path) -> None:
+    """Issue 15 item 8. Before, the drive left the bus when a master that had enabled it
+    said NMT stop or reset node. Now (the command line's default) it stays: STOPPED
+    answers heartbeats and obeys NMT start, reset node boots it again with its defaults,
+    reset communication too, and a second master session enables it again."""
+    from plant_emulator.__main__ import _cia402, build_parser
+
+    cfg = _cia402(build_parser().parse_args(["--drive", "cia402", "--node-id", str(NID)]))
+    assert cfg.session_exit is False
+    rig = Rig(tmp_path, session_exit=cfg.session_exit)
+    hb = cob.heartbeat_id(NID)
+
+    def last_beat() -> bytes:
+        return bytes(rig.frames(hb)[-1].data)
+
+    try:
+        rig.walk()
+        rig.step(0x0F, 100)
+        rig.nmt(NmtCommand.STOP)  # the master ends its session
+        rig.wait_for(lambda: last_beat() == b"\x04", "heartbeat STOPPED")
+        time.sleep(0.25)  # heartbeats go on in STOPPED
+        assert rig.thread.is_alive() and last_beat() == b"\x04"
+        rig.nmt(NmtCommand.START)
+        rig.wait_for(lambda: last_beat() == b"\x05", "heartbeat OPERATIONAL")
+        rig.write(eds.MAX_TORQUE, 0, 500)
+        boots = len([m for m in rig.frames(hb) if m.data == b"\x00"])
+        rig.nmt(NmtCommand.RESET_NODE)
+        rig.wait_for(lambda: last_beat() == b"\x7f", "heartbeat PRE-OPERATIONAL")
+        assert rig.sdo(eds.MAX_TORQUE).raw != 500  # the defaults again
+        assert rig.state() is State.SWITCH_ON_DISABLED  # the fault of the stop is gone
+        rig.nmt(NmtCommand.RESET_COMMUNICATION)
+        rig.wait_for(lambda: last_beat() == b"\x7f", "heartbeat PRE-OPERATIONAL")
+        assert len([m for m in rig.frames(hb) if m.data == b"\x00"]) == boots + 2
+        rig.write(eds.MODES, 0, cia402.MODE_CST)  # a second session, as the first
+        rig.nmt(NmtCommand.START)
+        for cw in (0x06, 0x07):
+            rig.step(cw)
+        assert state_of(rig.step(0x0F)["TPDO1"][0]) is State.OPERATION_ENABLED
+        assert rig.thread.is_alive() and rig.node.end_reason == ""
+    finally:
+        rig.close()
+    assert rig.node.end_reason == "stop requested"
+
+
+def test_the_harness_option_ends_the_drive_with_the_session() -> None:
+    """``--exit-on-session-end`` (what controller.bench.hil passes): NMT stop after
+    OPERATION ENABLED ends the node."""
+    from plant_emulator.__main__ import _cia402, build_parser
+
+    cfg = _cia402(build_parser().parse_args(["--drive", "cia402", "--node-id", str(NID),
+                                             "--exit-on-session-end"]))
+    assert cfg.session_exit is True
+    r = Rig(None, session_exit=True)
+    r.walk()
+    r.step(0x07)  # disable operation first, as the master does
+    r.send(cob.NMT_ID, cob.nmt_frame(NmtCommand.STOP, NID))
+    r.thread.join(5)
+    assert not r.thread.is_alive()
+    assert r.node.end_reason == "the master ended the session (NMT)"
+    r.close()
+
+
+def test_disk_full_in_the_drive_names_enospc_and_the_record_reads_back(
+        tmp_path: Path) -> None:
+    """Issue 15 item 6 on the drive: ENOSPC in its record stream; the drive serves on,
+    drive.json names ENOSPC and the file, the record reads back, exit code 1."""
+    from controller.runtime.records import read_float_columns, read_json
+    from tests.disk_full import fill_up
+
+    rig = Rig(tmp_path)
+    try:
+        assert rig.node.record is not None
+        rig.node.record.flush_s = 0.0
+        fill_up(rig.node.record, limit=6_000)
+        rig.walk()
+        for _ in range(60):
+            rig.step(0x0F, 10)
+        assert rig.thread.is_alive() and rig.node.ticks == 61
+    finally:
+        rig.close()
+    rig.node.finish(tmp_path / "drive.json")
+    err = read_json(tmp_path / "drive.json")["record_error"]
+    assert err.startswith("ENOSPC") and str(tmp_path / "drive.csv.part") in err, err
+    back = read_float_columns(tmp_path / "drive.csv")
+    n = len(back["tick"])
+    assert 0 < n < 61 and back["tick"] == [float(k) for k in range(n)]
+    assert rig.node.exit_code() == 1

@@ -1,0 +1,281 @@
+"""The CiA 402 master (`controller.drives.cia402` under `controller.node`) against the
+emulated drive (`plant_emulator.cia402_node`) on python-can's virtual bus, in this process
+(the drive's loop in a thread), with a raw python-can client on the same bus as the third
+party of issue 15: a foreign SYNC, a conflicting RPDO, a torque limit lifted by SDO, an
+EMCY during the end-of-run shutdown. Each run is 1-2 s."""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+from collections.abc import Callable
+
+import can
+import pytest
+
+from controller.bus import cia402, cob, eds
+from controller.bus.cia402 import State
+from controller.drives.canopen_setup import Cia402Settings
+from controller.drives.cia402 import Cia402Drive
+from controller.fixed.registry import ControlSpec
+from controller.node import ControllerNode, Limits, NodeConfig
+from plant_emulator.cia402_drive import Cia402Config
+from plant_emulator.cia402_node import Cia402Node
+
+NID = 5
+
+
+class Bench:
+    """Master and drive on one virtual channel, and a probe (the third party)."""
+
+    def __init__(self, lockstep: bool = True, rate_hz: float = 100.0, ticks: int = 150,
+                 **settings: object) -> None:
+        channel = f"master-{uuid.uuid4().hex}"
+        self.dbus = can.Bus(interface="virtual", channel=channel)
+        self.mbus = can.Bus(interface="virtual", channel=channel,
+                            receive_own_messages=not lockstep)  # it counts its own SYNCs
+        self.probe = can.Bus(interface="virtual", channel=channel)
+        self.drive = Cia402Node(self.dbus, Cia402Config(  # ends with the session
+            NID, mode="lockstep" if lockstep else "realtime", idle_exit=10.0,
+            session_exit=True))
+        self.drive_thread = threading.Thread(target=self.drive.run,
+                                             kwargs={"gc_pause": False}, daemon=True)
+        s = Cia402Settings(NID, lockstep=lockstep, **settings)  # type: ignore[arg-type]
+        od = s.object_dictionary()
+        limits = Limits(100.0)
+        scaling = s.axis_scaling(od, limits.force)
+        spec = ControlSpec("ramp", "pid", rate_hz)
+        self.master = Cia402Drive(self.mbus, s, round(1e9 / rate_hz), scaling, od)
+        self.node = ControllerNode(self.mbus, NodeConfig(
+            spec, ticks, stale_cycles=50, limits=limits, idle_exit=10.0,
+            wall_clock_ticks=not lockstep), self.master)
+        self.ticks: list[int] = []
+        orig = self.node._on_sample
+
+        def on_sample(sample, orig=orig):  # type: ignore[no-untyped-def]
+            self.ticks.append(sample.tick)
+            orig(sample)
+
+        self.node._on_sample = on_sample  # type: ignore[method-assign]
+
+    def at_tick(self, tick: int, action: Callable[[], None]) -> threading.Thread:
+        """Run `action` (from another thread) once the controller has reached `tick`."""
+        def wait() -> None:
+            end = time.monotonic() + 20
+            while (self.node.tick is None or self.node.tick < tick) and \
+                    time.monotonic() < end and not self.node.done:
+                time.sleep(0.0005)
+            action()
+
+        t = threading.Thread(target=wait, daemon=True)
+        t.start()
+        return t
+
+    def send(self, can_id: int, data: bytes) -> None:
+        self.probe.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+
+    def run(self) -> None:
+        self.drive_thread.start()
+        try:
+            self.node.run()
+        finally:
+            self.drive_thread.join(15)
+            assert not self.drive_thread.is_alive(), "the drive did not end"
+            for bus in (self.mbus, self.dbus, self.probe):
+                bus.shutdown()
+
+    def reasons(self) -> list[str]:
+        return [f"{e.fault}: {e.reason}" for e in self.node.fault_events]
+
+    def assert_tick_never_jumped(self) -> None:
+        """Lockstep: every tick, in order. Real time: a cycle whose TPDOs came late has
+        no sample (on a loaded machine), but the tick counts only the master's SYNCs."""
+        if self.master.s.lockstep:
+            assert self.ticks == list(range(len(self.ticks))), self.ticks
+            return
+        assert self.ticks == sorted(set(self.ticks)) and self.ticks[0] == 0, self.ticks
+        sync = self.master.sync_thread
+        assert sync is not None and self.master.syncs <= sync.sent, (self.master.syncs,
+                                                                     sync.sent)
+
+    def assert_drive_safe(self) -> None:
+        d = self.drive.drive
+        assert d.state is not State.OPERATION_ENABLED and d.torque == 0, d.state
+
+
+@pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
+def test_a_foreign_sync_latches_a_named_fault_and_the_tick_never_jumps(
+        lockstep: bool) -> None:
+    """The probe of issue 15 item 1: one SYNC with counter 7 that the master did not
+    send. Before: the tick jumped (by 121 cycles in the probe), exit 0."""
+    b = Bench(lockstep=lockstep)
+    b.at_tick(40, lambda: b.send(cob.SYNC_ID, cob.sync_data(7)))
+    b.run()
+    assert b.node.latched.name == "PEER_FAULT", b.reasons()
+    assert "a SYNC the master did not send (counter 7" in b.reasons()[0]
+    assert b.node.exit_code() == 1 and b.node.tick is not None and b.node.tick < 100
+    b.assert_tick_never_jumped()
+    b.assert_drive_safe()
+
+
+def test_an_emcy_during_the_end_of_run_shutdown_latches() -> None:
+    """The drive's EMCY arriving while the master shuts the session down after its last
+    tick (issue 15 item 1: logged as ERROR, never latched, exit 0)."""
+    b = Bench(ticks=30)
+    orig = b.master._shutdown
+
+    def shutdown(why: str) -> None:
+        b.send(cob.emcy_id(NID), cob.Emcy(cia402.ERR_HEARTBEAT, 0x11, bytes(5)).encode())
+        orig(why)
+
+    b.master._shutdown = shutdown  # type: ignore[method-assign]
+    b.run()
+    assert b.node.tick == 29
+    assert b.node.latched.name == "PEER_FAULT" and "EMCY 0x8130" in b.reasons()[0]
+    assert b.node.exit_code() == 1
+
+
+def _before_sync_at(b: Bench, tick: int, action: Callable[[], None]) -> None:
+    """Run `action` just before the master's lockstep SYNC that follows its command of
+    `tick` (so a frame the probe sends lands between that command and the SYNC)."""
+    orig = b.master._send_sync
+    done: list[bool] = []
+
+    def send_sync() -> None:
+        if b.node.tick == tick and not done:
+            done.append(True)
+            action()
+        orig()
+
+    b.master._send_sync = send_sync  # type: ignore[method-assign]
+
+
+@pytest.mark.parametrize(("permille", "named"), [
+    (30000, "internal limit active"),  # beyond 0x6072: the drive clamps and says so
+    (-5000, "the drive applies -50.00 N"),  # inside 0x6072: only torque actual shows it
+])
+def test_a_conflicting_rpdo_latches_from_what_the_drive_applies(
+        permille: int, named: str) -> None:
+    """Issue 15 item 2: a third party's RPDO1 (controlword 0x0F) between the master's
+    command and the SYNC. Before: nothing checked the torque the drive applied (the
+    master latched only on LIMIT_VELOCITY, 2 ticks later, or never)."""
+    b = Bench()
+    _before_sync_at(b, 40, lambda: b.send(cob.rpdo_id(1, NID),
+                                          b.master.cfg.rpdo.encode(0x0F, permille)))
+    b.run()
+    assert b.node.latched.name == "PEER_FAULT", b.reasons()
+    assert named in b.reasons()[0], b.reasons()
+    assert b.node.fault_events[0].tick in (40, 41)  # within the cycle it happened in
+    assert b.node.exit_code() == 1
+    b.assert_tick_never_jumped()
+    b.assert_drive_safe()
+
+
+def test_the_torque_limit_cannot_be_lifted_mid_run() -> None:
+    """The probe's SDO write of 0x6072 = 32767 in OPERATION ENABLED: refused with SDO
+    abort 0x08000022 (the drive locks what the master configured); 0x6072 reads back the
+    master's value; the run completes unfaulted."""
+    b = Bench(ticks=60)
+    answers: list[bytes] = []
+
+    def write_limit() -> None:
+        b.send(cob.SDO_RX_BASE + NID, bytes((0x2B, 0x72, 0x60, 0, 0xFF, 0x7F, 0, 0)))
+
+    b.at_tick(30, write_limit)
+    orig = b.master.on_frame
+
+    def on_frame(msg, rx_ns, orig=orig):  # type: ignore[no-untyped-def]
+        if msg.arbitration_id == cob.SDO_TX_BASE + NID:
+            answers.append(bytes(msg.data))
+        return orig(msg, rx_ns)
+
+    b.master.on_frame = on_frame  # type: ignore[method-assign]
+    b.run()
+    assert answers and answers[0][0] == 0x80, answers
+    assert int.from_bytes(answers[0][4:8], "little") == 0x0800_0022
+    assert b.drive.drive.scaling.max_torque_permille == b.master.scaling.max_torque_permille
+    assert b.drive.drive.objects.get(eds.MAX_TORQUE) == b.master.scaling.max_torque_permille
+    assert not b.node.latched and b.node.exit_code() == 0
+
+
+def _hog_the_interpreter(seconds: float) -> None:
+    """Stall every other thread of this process for `seconds` (the GIL held: what a
+    SIGSTOP of the process does to its SYNC thread), then let them run again."""
+    import sys
+
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(10 * seconds)
+    try:
+        end = time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            pass
+    finally:
+        sys.setswitchinterval(interval)
+
+
+def test_the_sync_thread_never_releases_a_burst_after_a_stall() -> None:
+    """Issue 15 item 5: the SYNC source stalled for 0.5 s at 100 Hz. python-can's
+    thread-timed send_periodic then sends every SYNC it missed at once (about 50 within a
+    millisecond); `SyncThread` skips them: no two SYNCs closer than half a period, the
+    counter without a gap, the stall recorded."""
+    from controller.drives.cia402 import SyncThread
+
+    channel = f"sync-{uuid.uuid4().hex}"
+    bus, probe = (can.Bus(interface="virtual", channel=channel) for _ in range(2))
+    dt = 0.01
+    sync = SyncThread(bus, dt, 240, tolerated_s=0.1).start()
+    try:
+        time.sleep(0.2)
+        _hog_the_interpreter(0.5)
+        time.sleep(0.2)
+    finally:
+        sync.stop()
+    got = []
+    while (m := probe.recv(0.0)) is not None:
+        got.append((time.perf_counter(), cob.decode_sync(bytes(m.data))))
+    bus.shutdown()
+    probe.shutdown()
+    counters = [c for _, c in got]
+    assert counters == list(range(1, len(counters) + 1)), counters
+    # the probe read them afterwards: their send instants are the virtual bus's stamps
+    assert 35 <= len(counters) <= 50, len(counters)  # 0.9 s at 100 Hz minus ~50 skipped
+    assert sync.skipped >= 40 and sync.stall_s is not None and sync.stall_s >= 0.4
+
+
+def test_a_stalled_sync_thread_latches_and_the_tick_never_jumps() -> None:
+    """The master, in real time at 100 Hz, with its process stalled 0.5 s (more than the
+    10 periods the drive's RPDO timeout tolerates): a fault latches (the master's SYNC
+    stall, or the drive's SYNC loss it reports), the drive ends safe, the tick never
+    jumps: no burst of cycles."""
+    b = Bench(lockstep=False, ticks=300)
+    b.at_tick(40, lambda: _hog_the_interpreter(0.5))
+    b.run()
+    assert b.node.latched, b.reasons()
+    assert b.master.sync_thread is not None and b.master.sync_thread.stall_s is not None
+    assert b.node.exit_code() == 1 and b.node.tick is not None and b.node.tick < 100
+    b.assert_tick_never_jumped()
+    b.assert_drive_safe()
+
+
+def test_a_conflicting_rpdo_that_overrides_disable_operation_is_a_fault() -> None:
+    """The third party keeps sending RPDO1 "enable operation" before every SYNC, the
+    master's shutdown included (the probe of issue 15: it overrode the master's "disable
+    operation" and the master sent NMT pre-operational at INFO). The master latches, says
+    the drive stayed enabled, and the NMT pre-operational that follows makes the drive
+    run its fault reaction (0x8100): it ends with no torque."""
+    b = Bench()
+    orig = b.master._send_sync
+
+    def send_sync() -> None:
+        if b.node.tick is not None and b.node.tick >= 40:
+            b.send(cob.rpdo_id(1, NID), b.master.cfg.rpdo.encode(0x0F, 1000))
+        orig()
+
+    b.master._send_sync = send_sync  # type: ignore[method-assign]
+    b.run()
+    assert b.node.latched.name == "PEER_FAULT" and b.node.exit_code() == 1, b.reasons()
+    assert "the drive applies 10.00 N" in b.reasons()[0]
+    assert b.master.state is State.OPERATION_ENABLED  # what it saw after disable operation
+    assert any(e.code == cia402.ERR_COMMUNICATION for e in b.drive.drive.emcy)
+    b.assert_drive_safe()
