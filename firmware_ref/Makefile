@@ -4,6 +4,13 @@
 #   make sanitize            replay_san: UBSan + ASan build of the step and the replay
 #   make check-nofloat       fail if fc.o contains floating-point instructions or calls
 #   make clean
+#   make TARGET=cortex-m4|cortex-m3|cortex-m0plus [BUILD=dir]
+#                            Cortex-M (thumb, soft float, same warnings): fc.o, fc_cycle.o
+#                            with -fstack-usage / -fcallgraph-info, and the semihosted
+#                            replay image replay.elf for its QEMU board (target/README)
+ifneq ($(TARGET),)
+include target/target.mk
+else
 CC ?= cc
 AR ?= ar
 OBJDUMP ?= objdump
@@ -43,11 +50,11 @@ $(BUILD)/libfc.a: $(BUILD)/fc.o
 $(BUILD)/libfc.so: $(BUILD)/fc_pic.o $(BUILD)/fc_export_pic.o
 	$(CC) -shared -o $@ $^
 
-$(BUILD)/replay: replay.c fc.h $(BUILD)/libfc.a
-	$(CC) $(ALL_CFLAGS) replay.c $(BUILD)/libfc.a -o $@
+$(BUILD)/replay: replay.c replay_io.c replay_io.h fc.h $(BUILD)/libfc.a
+	$(CC) $(ALL_CFLAGS) replay.c replay_io.c $(BUILD)/libfc.a -o $@
 
-$(BUILD)/replay_san: replay.c fc.c $(HDR) | $(BUILD)
-	$(CC) $(WARN) $(SAN) replay.c fc.c -o $@
+$(BUILD)/replay_san: replay.c replay_io.c replay_io.h fc.c $(HDR) | $(BUILD)
+	$(CC) $(WARN) $(SAN) replay.c replay_io.c fc.c -o $@
 
 check-nofloat: $(BUILD)/fc.o
 	@if $(OBJDUMP) -d --no-show-raw-insn $< | awk '{print $$2}' | grep -Ewq '$(FLOAT_OPS)'; then \
@@ -59,3 +66,4 @@ check-nofloat: $(BUILD)/fc.o
 
 clean:
 	rm -rf $(BUILD)
+endif
