@@ -21,6 +21,7 @@ WARN := -std=c99 -pedantic -Wall -Wextra -Wconversion -Werror
 ALL_CFLAGS = $(WARN) $(OPT) $(CFLAGS)
 SAN := -fsanitize=undefined,address -fno-sanitize-recover=all -fno-omit-frame-pointer -g -O1
 HDR := fc.h fc_q.h fc_formats.h fc_tables.h
+CYC_HDR := fc_cycle.h fc_can.h fc_can_profile.h
 # x86 SSE/AVX/x87 arithmetic and conversions (plain moves through xmm are not float math)
 FLOAT_OPS := (cvt[a-z0-9]*|(v?(add|sub|mul|div|sqrt|min|max|u?comi|round)[sp][sd])|vfn?m(add|sub)[0-9a-z]*|f(ld|st|ild|ist|add|sub|mul|div|sqrt|cos|sin)[a-z]*)
 
@@ -41,13 +42,21 @@ $(BUILD)/fc.o: fc.c $(HDR) | $(BUILD)
 $(BUILD)/fc_pic.o: fc.c $(HDR) | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -fPIC -c fc.c -o $@
 
-$(BUILD)/fc_export_pic.o: fc_export.c $(HDR) | $(BUILD)
+$(BUILD)/fc_export_pic.o: fc_export.c $(HDR) $(CYC_HDR) | $(BUILD)
 	$(CC) $(ALL_CFLAGS) -fPIC -c fc_export.c -o $@
 
-$(BUILD)/libfc.a: $(BUILD)/fc.o
+# the frame layer: cantools' pack / unpack and the cyclic entry
+$(BUILD)/%.o: %.c $(HDR) $(CYC_HDR) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -c $< -o $@
+
+$(BUILD)/%_pic.o: %.c $(HDR) $(CYC_HDR) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) -fPIC -c $< -o $@
+
+$(BUILD)/libfc.a: $(BUILD)/fc.o $(BUILD)/fc_cycle.o $(BUILD)/fc_can.o
 	$(AR) rcs $@ $^
 
-$(BUILD)/libfc.so: $(BUILD)/fc_pic.o $(BUILD)/fc_export_pic.o
+$(BUILD)/libfc.so: $(BUILD)/fc_pic.o $(BUILD)/fc_cycle_pic.o $(BUILD)/fc_can_pic.o \
+		$(BUILD)/fc_export_pic.o
 	$(CC) -shared -o $@ $^
 
 $(BUILD)/replay: replay.c replay_io.c replay_io.h fc.h $(BUILD)/libfc.a
@@ -56,13 +65,17 @@ $(BUILD)/replay: replay.c replay_io.c replay_io.h fc.h $(BUILD)/libfc.a
 $(BUILD)/replay_san: replay.c replay_io.c replay_io.h fc.c $(HDR) | $(BUILD)
 	$(CC) $(WARN) $(SAN) replay.c replay_io.c fc.c -o $@
 
-check-nofloat: $(BUILD)/fc.o
+check-nofloat: $(BUILD)/fc.o $(BUILD)/fc_cycle.o $(BUILD)/fc_can.o
 	@if $(OBJDUMP) -d --no-show-raw-insn $< | awk '{print $$2}' | grep -Ewq '$(FLOAT_OPS)'; then \
 		echo "check-nofloat: floating-point instructions in $<:"; \
 		$(OBJDUMP) -d --no-show-raw-insn $< | grep -Ew '$(FLOAT_OPS)'; exit 1; fi
 	@if [ -n "$$($(NM) -u $<)" ]; then \
 		echo "check-nofloat: $< calls out (soft-float or libm?):"; $(NM) -u $<; exit 1; fi
 	@echo "check-nofloat: $< has no floating-point instructions and no external calls"
+	@for o in $(BUILD)/fc_cycle.o $(BUILD)/fc_can.o; do \
+		if $(OBJDUMP) -d --no-show-raw-insn $$o | awk '{print $$2}' | grep -Ewq '$(FLOAT_OPS)'; then \
+			echo "check-nofloat: floating-point instructions in $$o"; exit 1; fi; done
+	@echo "check-nofloat: fc_cycle.o, fc_can.o have no floating-point instructions"
 
 clean:
 	rm -rf $(BUILD)

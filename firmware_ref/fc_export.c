@@ -15,3 +15,11 @@ size_t fcx_sizeof_state(void) { return sizeof(fc_state_t); }
 size_t fcx_sizeof_input(void) { return sizeof(fc_input_t); }
 size_t fcx_sizeof_output(void) { return sizeof(fc_output_t); }
 int fcx_max_tones(void) { return FC_MAX_TONES; }
+
+/* the frame layer (fc_cycle.h) */
+#include "fc_cycle.h"
+size_t fcx_sizeof_can_frame(void) { return sizeof(fc_can_frame_t); }
+size_t fcx_sizeof_rx(void) { return sizeof(fc_rx_t); }
+size_t fcx_sizeof_rx_info(void) { return sizeof(fc_rx_info_t); }
+size_t fcx_sizeof_limits(void) { return sizeof(fc_limits_t); }
+size_t fcx_sizeof_cycle(void) { return sizeof(fc_cycle_t); }

@@ -7,13 +7,14 @@
   and X-macros of their members (for the vector replay);
 - ``fc_tables.h``: the sine and exp(-r^2) lookup tables (`qformat.generate_tables`).
 
-    python firmware_ref/gen_header.py           # (re)write both headers
+    python firmware_ref/gen_header.py           # (re)write both headers (+ gen_can.py's)
     python firmware_ref/gen_header.py --check   # exit 1 if a committed header differs
 """
 
 from __future__ import annotations
 
 import argparse
+import runpy
 import sys
 from dataclasses import fields
 from pathlib import Path
@@ -147,7 +148,9 @@ def main(argv: list[str] | None = None) -> int:
     for path in stale:
         print(f"{path} is out of date: run python firmware_ref/gen_header.py",
               file=sys.stderr)
-    return 1 if stale else 0
+    # the frame layer's generated C (cantools from the DBC) is checked with the headers
+    can = runpy.run_path(str(HERE / "gen_can.py"))["main"](["--check"] if args.check else [])
+    return 1 if stale or can else 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,174 @@
+"""The frame layer in C (firmware_ref/fc_cycle.c): CRC-8, and the receive validation
+against the Python receiver (controller/bus/receiver.py) over randomized frames: the
+same accept / reject decision, reason, counts and fault flags, frame by frame."""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import random
+from pathlib import Path
+
+import can
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from controller.bus import crc, frames
+from controller.bus.receiver import Receiver
+from controller.fixed.c_step import CStep, build
+from tests.firmware_ref.c_cycle import VERDICTS, CCycleLib, CRx, CRxInfo, to_c
+
+OWN = {frames.FORCE_CMD_ID, frames.CTRL_STATUS_ID, frames.TELEMETRY_ID}
+IDS = [frames.FEEDBACK_ID, frames.DRIVE_STATUS_ID, *sorted(OWN)]
+SETTINGS = settings(max_examples=300, deadline=None,
+                    suppress_health_check=[HealthCheck.function_scoped_fixture])
+QUIET = logging.getLogger("test_cycle.receiver")
+QUIET.setLevel(logging.CRITICAL)
+
+
+@pytest.fixture(scope="module")
+def cyc(tmp_path_factory: pytest.TempPathFactory) -> CCycleLib:
+    out = build(tmp_path_factory.mktemp("fc_cycle"), targets=("so",))
+    return CCycleLib(CStep(out / "libfc.so"))
+
+
+def test_crc8_matches_python_and_its_check_value(cyc: CCycleLib) -> None:
+    assert cyc.lib.fc_crc8_j1850(b"123456789", 9) == crc.CHECK
+    rng = random.Random(7)
+    for n in range(0, 40):
+        data = bytes(rng.randrange(256) for _ in range(n))
+        assert cyc.lib.fc_crc8_j1850(data, n) == crc.crc8_j1850(data)
+
+
+# ------------------------------------------------------------------ random frames
+
+
+def _pack(fields: list[tuple[int, int, int]]) -> bytearray:
+    """(value, start, bits) little-endian into 8 bytes (two's complement wraps)."""
+    value = 0
+    for v, start, bits in fields:
+        value |= (v & ((1 << bits) - 1)) << start
+    return bytearray(value.to_bytes(8, "little"))
+
+
+SPECIAL_POS = [0, 1, -1, (1 << 23) - 1, -(1 << 23) + 1, -(1 << 23)]  # the last: out of range
+WORD24 = st.one_of(st.sampled_from(SPECIAL_POS), st.integers(-(1 << 23), (1 << 23) - 1))
+
+
+@st.composite
+def frame_spec(draw: st.DrawFn) -> dict:
+    kind = draw(st.sampled_from(["feedback"] * 5 + ["status"] * 3 + ["own", "unknown"]))
+    return {
+        "kind": kind,
+        "own_id": draw(st.sampled_from(sorted(OWN))),
+        "unknown_id": draw(st.integers(0, 0x7FF).filter(lambda i: i not in IDS)),
+        "delta": draw(st.sampled_from([1] * 6 + [0, 2, 3, 7, 8, 9, 15, 127, 128, 129, 255])),
+        "pos": draw(WORD24),
+        "vel": draw(WORD24),
+        "mode": draw(st.sampled_from([0, 1, 1, 1, 2, 3, 4, 9, 15])),
+        "flt": draw(st.integers(0, 0xFFF)),
+        "stray": draw(st.sampled_from([0] * 8 + [1 << 4, 1 << 20, 1 << 39, 1 << 44, 1 << 47])),
+        "bad_crc": draw(st.sampled_from([False] * 7 + [True])),
+        "len": draw(st.sampled_from([8] * 12 + [0, 1, 7])),
+        "dlc": draw(st.sampled_from([None] * 12 + [0, 7, 9, 15])),
+        "flag": draw(st.sampled_from([None] * 14 + ["extended", "remote", "error", "fd"])),
+        "take_flags": draw(st.booleans()),
+    }
+
+
+def build_message(spec: dict, counters: dict[int, int]) -> can.Message:
+    """The frame a spec describes; counters run on from the previous frame of the ID."""
+    if spec["kind"] == "feedback":
+        fid, mod = frames.FEEDBACK_ID, 256
+    elif spec["kind"] == "status":
+        fid, mod = frames.DRIVE_STATUS_ID, 16
+    else:
+        fid = spec["own_id"] if spec["kind"] == "own" else spec["unknown_id"]
+        mod = 16
+    counter = (counters.get(fid, 0) + spec["delta"]) % mod
+    counters[fid] = counter
+    if fid == frames.FEEDBACK_ID:
+        data = _pack([(spec["pos"], 0, 24), (spec["vel"], 24, 24), (counter, 48, 8)])
+    else:
+        data = _pack([(spec["mode"], 0, 4), (spec["flt"], 8, 12), (counter, 40, 4),
+                      (counter * 3, 48, 8)])
+        data = bytearray((int.from_bytes(data, "little") | spec["stray"]).to_bytes(8, "little"))
+    data[7] = crc.frame_crc(fid, data) ^ (0x5A if spec["bad_crc"] else 0)
+    payload = bytes(data[: spec["len"]])
+    flag = spec["flag"]
+    return can.Message(arbitration_id=fid | (0x1000_0000 if flag == "extended" else 0),
+                       data=payload, dlc=spec["dlc"] if spec["dlc"] is not None else len(payload),
+                       is_extended_id=flag == "extended", is_remote_frame=flag == "remote",
+                       is_error_frame=flag == "error", is_fd=flag == "fd", check=False)
+
+
+def python_verdict(rx: Receiver, msg: can.Message) -> str | None:
+    own_before = rx.stats.ignored_own
+    rx.last_reject = None
+    got = rx.receive(msg)
+    if got is not None:
+        return None
+    return "own" if rx.stats.ignored_own > own_before else rx.last_reject
+
+
+def _c_rejected(c: CRx) -> dict[str, int]:
+    return {VERDICTS[i]: n for i, n in enumerate(c.rejected) if n and VERDICTS[i]}
+
+
+@SETTINGS
+@given(st.lists(frame_spec(), min_size=1, max_size=60))
+def test_c_receiver_decides_as_the_python_receiver(cyc: CCycleLib, specs: list[dict]) -> None:
+    """Bad CRC, wrong DLC / remote / FD / error frames, extended and unknown IDs, own IDs,
+    out-of-range raw values, reserved bits, repeated, skipped and older counters: C and
+    Python agree on every frame (decision, reason, decoded words, lost frames) and on the
+    fault flags raised since the last take."""
+    py = Receiver("controller", OWN, QUIET)
+    c = CRx()
+    cyc.lib.fc_rx_init(ctypes.byref(c))
+    counters: dict[int, int] = {}
+    for i, spec in enumerate(specs):
+        msg = build_message(spec, counters)
+        want = python_verdict(py, msg)
+        info = CRxInfo()
+        got = VERDICTS[cyc.lib.fc_rx_frame(ctypes.byref(c), ctypes.byref(to_c(msg)),
+                                           ctypes.byref(info))]
+        assert got == want, (i, spec, msg)
+        if want is None:  # accepted: the decoded frame is the same
+            frame = frames.decode_can(msg)
+            if isinstance(frame, frames.Feedback):
+                assert (info.position, info.velocity, info.tick) == (
+                    round(frame.position * 2**21), round(frame.velocity * 2**21), frame.tick)
+            else:
+                assert isinstance(frame, frames.Status)
+                assert (info.mode, info.faults, info.alive, info.tick) == (
+                    frame.mode.value, frame.faults.value, frame.alive, frame.tick)
+        s = py.stats
+        assert (c.received, c.accepted, c.ignored_own, c.lost, c.skips) == (
+            s.received, s.accepted, s.ignored_own, s.lost, s.skips)
+        assert _c_rejected(c) == s.rejected
+        if spec["take_flags"]:
+            assert cyc.lib.fc_rx_take_flags(ctypes.byref(c)) == py.take_flags().value
+    assert cyc.lib.fc_rx_take_flags(ctypes.byref(c)) == py.take_flags().value
+
+
+def test_random_frames_cover_every_verdict(cyc: CCycleLib) -> None:
+    """The generator above reaches every reason (else the property proves less)."""
+    strategy = st.lists(frame_spec(), min_size=150, max_size=150)
+    seen: set[str | None] = set()
+
+    @settings(max_examples=3, deadline=None, database=None,
+              suppress_health_check=[HealthCheck.large_base_example, HealthCheck.too_slow])
+    @given(strategy)
+    def run(specs: list[dict]) -> None:
+        py = Receiver("controller", OWN, QUIET)
+        counters: dict[int, int] = {}
+        for spec in specs:
+            seen.add(python_verdict(py, build_message(spec, counters)))
+
+    run()
+    assert seen == set(VERDICTS)
+
+
+def test_lib_path_is_the_build(cyc: CCycleLib) -> None:
+    assert Path(cyc.step.path).name == "libfc.so" and cyc.cycle_size > 0
