@@ -27,11 +27,11 @@ FLOAT_OPS := (cvt[a-z0-9]*|(v?(add|sub|mul|div|sqrt|min|max|u?comi|round)[sp][sd
 
 .PHONY: all lib so replay sanitize check-nofloat clean
 
-all: lib so replay
+all: lib so replay $(BUILD)/cycle_replay
 lib: $(BUILD)/libfc.a
 so: $(BUILD)/libfc.so
 replay: $(BUILD)/replay
-sanitize: $(BUILD)/replay_san
+sanitize: $(BUILD)/replay_san $(BUILD)/cycle_replay_san
 
 $(BUILD):
 	mkdir -p $@
@@ -64,6 +64,13 @@ $(BUILD)/replay: replay.c replay_io.c replay_io.h fc.h $(BUILD)/libfc.a
 
 $(BUILD)/replay_san: replay.c replay_io.c replay_io.h fc.c $(HDR) | $(BUILD)
 	$(CC) $(WARN) $(SAN) replay.c replay_io.c fc.c -o $@
+
+CYC_SRC := cycle_replay.c cycle_io.c replay_io.c fc_cycle.c fc_can.c fc.c
+$(BUILD)/cycle_replay: $(CYC_SRC) cycle_io.h replay_io.h $(HDR) $(CYC_HDR) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) $(CYC_SRC) -o $@
+
+$(BUILD)/cycle_replay_san: $(CYC_SRC) cycle_io.h replay_io.h $(HDR) $(CYC_HDR) | $(BUILD)
+	$(CC) $(WARN) $(SAN) $(CYC_SRC) -o $@
 
 check-nofloat: $(BUILD)/fc.o $(BUILD)/fc_cycle.o $(BUILD)/fc_can.o
 	@if $(OBJDUMP) -d --no-show-raw-insn $< | awk '{print $$2}' | grep -Ewq '$(FLOAT_OPS)'; then \

@@ -17,6 +17,10 @@
     FC_WIRE_Q_CTRL_TELEMETRY_BHAT != FC_WIRE_Q_CTRL_TELEMETRY_ALPHA1HAT
 #error "the DBC's Q formats differ from the step's: fc_cycle.c needs conversions"
 #endif
+/* counters wrap by masking (no divide: the M0+ has none) */
+#if (FC_TICK_MODULUS & (FC_TICK_MODULUS - 1u)) != 0u || (FC_ALIVE_MODULUS & (FC_ALIVE_MODULUS - 1u)) != 0u
+#error "counter moduli must be powers of two"
+#endif
 
 /* ------------------------------------------------------------------ CRC-8 J1850 */
 
@@ -135,7 +139,7 @@ fc_rx_verdict_t fc_rx_frame(fc_rx_t *rx, const fc_can_frame_t *f, fc_rx_info_t *
     if (rx->has_last[which] == 0u) {
         seq = FC_SEQ_FIRST;
     } else {
-        delta = (counter + modulus - rx->last[which]) % modulus;
+        delta = (counter - rx->last[which]) & (modulus - 1u);
         seq = delta == 0u ? FC_SEQ_REPEATED
             : delta == 1u ? FC_SEQ_OK
             : delta < modulus / 2u ? FC_SEQ_SKIPPED
@@ -190,12 +194,12 @@ static void emit(fc_cycle_t *c, uint32_t id, const uint8_t *data)
 
 static uint8_t wrap(uint32_t *counter, uint32_t modulus)
 {
-    uint32_t v = *counter % modulus;
+    uint32_t v = *counter & (modulus - 1u);
     *counter = v + 1u;
     return (uint8_t)v;
 }
 
-static uint8_t tick_byte(int32_t tick) { return (uint8_t)((uint32_t)tick % FC_TICK_MODULUS); }
+static uint8_t tick_byte(int32_t tick) { return (uint8_t)((uint32_t)tick & (FC_TICK_MODULUS - 1u)); }
 
 #define STATUS_FLAG_SET(flag, field) m.field = (faults & (uint32_t)(flag)) != 0u ? 1u : 0u;
 

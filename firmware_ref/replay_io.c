@@ -9,10 +9,8 @@
 
 #include "replay_io.h"
 
-#define MAX_WORDS 64
-#define LINE_MAX_LEN 4096
 
-static int parse_words(char *text, long long *w, int max)
+int replay_parse_words(char *text, long long *w, int max)
 {
     int n = 0;
     char *p = text;
@@ -96,7 +94,7 @@ static void put_U32(FILE *f, const uint32_t *src, int count)
 #define PUT_MEMBER(name, count, kind)                                                       \
     put_##kind(f, (const KIND_##kind *)(const void *)&obj->name, count);
 
-static int set_params(fc_params_t *obj, const long long *w, int n)
+int replay_set_params(fc_params_t *obj, const long long *w, int n)
 {
     int k = 0;
     if (n != FC_PARAMS_WORDS) return -1;
@@ -155,10 +153,10 @@ int read_vectors(FILE *in, vectors_t *v, FILE *echo, fc_step_fn step)
         comma = strchr(line, ',');
         if (comma == NULL) return fail("no ',' after the record tag", lineno);
         *comma = '\0';
-        n = parse_words(comma + 1, w, MAX_WORDS);
+        n = replay_parse_words(comma + 1, w, MAX_WORDS);
         if (n < 0) return fail("bad integer list", lineno);
         if (strcmp(line, "params") == 0) {
-            if (have_params || set_params(&v->params, w, n) != 0)
+            if (have_params || replay_set_params(&v->params, w, n) != 0)
                 return fail("bad params record", lineno);
             have_params = 1;
             fc_init(&v->params, &v->state);

@@ -22,4 +22,12 @@ typedef struct {
  * Returns 0, or 2 after a one-line "replay: line N: why" on stderr. */
 int read_vectors(FILE *in, vectors_t *v, FILE *echo, fc_step_fn step);
 
+#define MAX_WORDS 64
+#define LINE_MAX_LEN 1024 /* the longest vector line is under 300 characters */
+
+/* A comma-separated list of decimal integers (up to the line end): count, or -1. */
+int replay_parse_words(char *text, long long *w, int max);
+/* fc_params_t from its FC_PARAMS_WORDS words in member order: 0, or -1. */
+int replay_set_params(fc_params_t *obj, const long long *w, int n);
+
 #endif /* REPLAY_IO_H */

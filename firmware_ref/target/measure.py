@@ -56,21 +56,24 @@ TARGETS: dict[str, Target] = {t.name: t for t in (
     Target("cortex-m0plus", "microbit", 64_000_000, "STM32G0-class M0+ at 64 MHz"),
 )}
 
-#: Regression budgets of the cyclic path (bytes): the step's worst-case stack and the
-#: .text (+.rodata: the tables) of the shipped objects. About 25 % above what they are;
-#: growing past them is a decision to record here, not drift.
+#: Regression budgets (bytes): the worst-case stack of the step and of the cyclic entry,
+#: and the linked .text (+.rodata: the tables) of the shipped objects. About 25 % above
+#: what they are; growing past them is a decision to record here, not drift.
 BUDGETS: dict[str, dict[str, int]] = {
-    "cortex-m4": {"stack": 400, "text": 16_000},
-    "cortex-m3": {"stack": 400, "text": 16_000},
-    "cortex-m0plus": {"stack": 560, "text": 17_000},
+    "cortex-m4": {"stack_step": 330, "stack_cycle": 500, "text": 20_000},
+    "cortex-m3": {"stack_step": 330, "stack_cycle": 500, "text": 20_000},
+    "cortex-m0plus": {"stack_step": 560, "stack_cycle": 740, "text": 22_000},
 }
 #: objects that would ship in the drive's firmware
-SHIPPED = ("fc.o",)
-#: the cyclic entry whose deepest call chain is the worst-case stack
-ROOTS = ("fc_step",)
+SHIPPED = ("fc.o", "fc_cycle.o", "fc_can.o")
+#: the entries whose deepest call chains are the worst-case stacks
+ROOTS = ("fc_step", "fc_cycle")
+#: fc_cycle's one indirect call is the reference callback; in the replay it is this one
+INDIRECT = "lookup_ref"
 #: library routines the shipped code may call (integer helpers and struct copies)
 ALLOWED_CALLS = {"__aeabi_lmul", "__aeabi_llsl", "__aeabi_llsr", "__aeabi_lasr",
-                 "memcpy", "memset", "__aeabi_memcpy", "__aeabi_memset"}
+                 "__aeabi_uidivmod", "__aeabi_uidiv", "memcpy", "memset", "__aeabi_memcpy",
+                 "__aeabi_memset"}
 
 
 def ensure_tools() -> None:
@@ -92,9 +95,11 @@ def build(target: str, build_dir: Path) -> Path:
 
 
 def replay(target: str, build_dir: Path, vectors: Path, cost: Path | None = None,
-           timeout: float = 300.0) -> subprocess.CompletedProcess[str]:
-    """Run the replay image on its board; stdout is what the host replay prints."""
-    args = [str(vectors.resolve())] + ([str(cost.resolve())] if cost is not None else [])
+           timeout: float = 300.0, frames: bool = False) -> subprocess.CompletedProcess[str]:
+    """Run the replay image on its board; stdout is what the host replay prints (step
+    vectors, or with `frames` the frame vectors through fc_cycle)."""
+    args = (["--frames"] if frames else []) + [str(vectors.resolve())] + (
+        [str(cost.resolve())] if cost is not None else [])
     return subprocess.run(TARGETS[target].qemu(build_dir / "replay.elf", *args),
                           capture_output=True, text=True, check=False, timeout=timeout)
 
@@ -128,33 +133,43 @@ def _callgraph(ci_files: list[Path]) -> tuple[dict[str, int | None], dict[str, s
 
 
 def leaf_frames(elf: Path, names: set[str]) -> dict[str, int]:
-    """Stack bytes of library leaf routines, from the linked image's disassembly: the
-    registers pushed plus any `sub sp`; a routine that calls on is refused."""
+    """Stack bytes of library routines, from the linked image's disassembly: registers
+    pushed plus any `sub sp`, plus the deepest routine each calls (`bl`), recursively."""
     dis = subprocess.run(["arm-none-eabi-objdump", "-d", "--no-show-raw-insn", str(elf)],
                          capture_output=True, text=True, check=True).stdout
-    out: dict[str, int] = {}
+    own: dict[str, int] = {}
+    callees: dict[str, set[str]] = {}
     for block in re.split(r"\n(?=[0-9a-f]+ <)", dis):
         m = re.match(r"[0-9a-f]+ <([^>]+)>:", block)
-        if m is None or m.group(1) not in names:
+        if m is None:
             continue
-        size = 0
+        name, size, calls = m.group(1), 0, set()
         for line in block.splitlines()[1:]:
             ins = line.split("\t")[1:]
             op = ins[0].strip() if ins else ""
             args = ins[1] if len(ins) > 1 else ""
-            if op.startswith(("push", "stmdb")) and ("sp!" in args or op.startswith("push")):
+            if op.startswith("push") or (op.startswith("stmdb") and "sp!" in args):
                 regs = re.search(r"\{([^}]*)\}", args)
                 size += 4 * sum(_reg_count(r) for r in regs.group(1).split(",")) if regs else 0
             elif op.startswith("sub") and args.replace(" ", "").startswith("sp,"):
                 imm = re.search(r"#(\d+)", args)
                 size += int(imm.group(1)) if imm else 0
-            elif op.startswith(("bl", "blx")) and not op.startswith("bls"):
-                raise ValueError(f"{m.group(1)} calls on ({line.strip()}): not a leaf")
-        out[m.group(1)] = size
-    missing = names - out.keys()
-    if missing:
-        raise ValueError(f"library routines not found in {elf.name}: {sorted(missing)}")
-    return out
+            elif re.fullmatch(r"blx?(\.w)?", op):
+                target = re.search(r"<([^>+]+)", line)
+                calls.add(target.group(1) if target else "<register>")
+        own[name], callees[name] = size, calls
+
+    def frame(name: str, seen: tuple[str, ...]) -> int:
+        if name in seen:
+            raise ValueError(f"recursion in library code: {' -> '.join((*seen, name))}")
+        if name not in own:
+            raise ValueError(f"library routine {name} not found in {elf.name}")
+        if "<register>" in callees[name]:
+            raise ValueError(f"{name} calls through a register: no static bound")
+        return own[name] + max((frame(c, (*seen, name)) for c in callees[name] if c != name),
+                               default=0)
+
+    return {n: frame(n, ()) for n in names}
 
 
 def _reg_count(spec: str) -> int:
@@ -165,44 +180,64 @@ def _reg_count(spec: str) -> int:
     return 1
 
 
-def worst_stack(build_dir: Path, roots: tuple[str, ...] = ROOTS) -> tuple[int, list[str]]:
-    """Deepest call chain from the roots: (bytes, chain). Recursion is refused."""
+def worst_stack(build_dir: Path, root: str = "fc_step") -> tuple[int, list[str]]:
+    """Deepest call chain from `root`: (bytes, chain). The indirect call (fc_cycle's
+    reference callback) is the replay's `INDIRECT`; recursion is refused."""
     frames, calls = _callgraph(sorted(build_dir.glob("*.ci")))
-    external = {n for n, f in frames.items() if f is None}
+    indirect = [n for n in frames if n.rsplit(":", 1)[-1] == INDIRECT and frames[n]]
+    reach, todo = set(), [root]
+    while todo:  # what the root can reach (the callback stands for the indirect call)
+        fn = todo.pop()
+        if fn not in reach:
+            reach.add(fn)
+            todo += [indirect[0] if c == "__indirect_call" and len(indirect) == 1 else c
+                     for c in calls.get(fn, ())]
+    external = {n for n in reach if frames.get(n) is None and n != "__indirect_call"}
     sizes = {n: f for n, f in frames.items() if f is not None}
     sizes.update(leaf_frames(build_dir / "replay.elf", external))
 
     def deepest(fn: str, seen: tuple[str, ...]) -> tuple[int, list[str]]:
         if fn in seen:
             raise ValueError(f"recursion: {' -> '.join((*seen, fn))}")
+        if fn == "__indirect_call":
+            if len(indirect) != 1:
+                raise ValueError(f"indirect call but no single {INDIRECT} frame")
+            fn = indirect[0]
         best: tuple[int, list[str]] = (0, [])
         for callee in sorted(calls.get(fn, ())):
             got = deepest(callee, (*seen, fn))
             best = max(best, got, key=lambda t: t[0])
-        return sizes[fn] + best[0], [fn, *best[1]]
+        return sizes[fn] + best[0], [fn.rsplit(":", 1)[-1], *best[1]]
 
-    return max((deepest(r, ()) for r in roots), key=lambda t: t[0])
+    return deepest(root, ())
 
 
 # --------------------------------------------------------------------------- footprint
 
 
-def section_sizes(obj: Path) -> dict[str, int]:
-    """Allocated section sizes of an object grouped as text (code + rodata), data, bss."""
-    out = subprocess.run(["arm-none-eabi-size", "-A", str(obj)], capture_output=True,
-                         text=True, check=True).stdout
+def linked_sizes(build_dir: Path, objects: tuple[str, ...]) -> dict[str, int]:
+    """Bytes the linked image holds from `objects` (after --gc-sections), from the map:
+    text (code + rodata), data, bss."""
+    text = (build_dir / "replay.map").read_text()
+    text = text[text.index("Linker script and memory map"):]
     acc = {"text": 0, "data": 0, "bss": 0}
-    for line in out.splitlines():
-        parts = line.split()
-        if len(parts) < 2 or not parts[1].isdigit():
+    kinds = {".text": "text", ".rodata": "text", ".data": "data", ".bss": "bss"}
+    section = None  # a long section name stands alone on its line
+    for line in text.splitlines():
+        m = re.match(r"^ (\.[A-Za-z_]+)\S*(?:\s+0x[0-9a-f]+\s+0x([0-9a-f]+) (\S+))?$", line)
+        if m is None:
+            m2 = re.match(r"^\s+0x[0-9a-f]+\s+0x([0-9a-f]+) (\S+)$", line)
+            if m2 is not None and section is not None:
+                size, obj = int(m2.group(1), 16), Path(m2.group(2)).name
+                if obj in objects and section in kinds:
+                    acc[kinds[section]] += size
+            section = None
             continue
-        name, size = parts[0], int(parts[1])
-        if name.startswith((".text", ".rodata")):
-            acc["text"] += size
-        elif name.startswith(".data"):
-            acc["data"] += size
-        elif name.startswith(".bss") or name == "COMMON":
-            acc["bss"] += size
+        section = m.group(1)
+        if m.group(2) is not None:
+            if Path(m.group(3)).name in objects and section in kinds:
+                acc[kinds[section]] += int(m.group(2), 16)
+            section = None
     return acc
 
 
@@ -210,6 +245,19 @@ def undefined(obj: Path) -> set[str]:
     out = subprocess.run(["arm-none-eabi-nm", "-u", str(obj)], capture_output=True,
                          text=True, check=True).stdout
     return {line.split()[-1] for line in out.splitlines() if line.strip()}
+
+
+def defined(obj: Path) -> set[str]:
+    out = subprocess.run(["arm-none-eabi-nm", "--defined-only", str(obj)],
+                         capture_output=True, text=True, check=True).stdout
+    return {line.split()[-1] for line in out.splitlines() if line.strip()}
+
+
+def external_calls(build_dir: Path) -> set[str]:
+    """What the shipped objects call outside themselves."""
+    objs = [build_dir / o for o in SHIPPED]
+    return set().union(*(undefined(o) for o in objs)) - set().union(*(defined(o)
+                                                                          for o in objs))
 
 
 def symbol_sizes(elf: Path, names: set[str]) -> dict[str, int]:
@@ -226,13 +274,15 @@ def symbol_sizes(elf: Path, names: set[str]) -> dict[str, int]:
 @dataclass(frozen=True)
 class Footprint:
     target: str
-    text: int  # shipped objects' .text + .rodata
+    text: int  # shipped objects' .text + .rodata, linked
     lib: int  # library routines they call, linked
     data: int
     bss: int
-    structs: int  # params + state + input + output, held by the caller
-    stack: int  # static worst case of the cyclic path
-    chain: tuple[str, ...]
+    structs: int  # fc_params_t + fc_cycle_t (the step's state inside), held by the caller
+    stack_step: int  # static worst case of fc_step
+    stack_cycle: int  # static worst case of fc_cycle (reference callback included)
+    chain_step: tuple[str, ...]
+    chain_cycle: tuple[str, ...]
 
     @property
     def flash(self) -> int:
@@ -244,18 +294,17 @@ class Footprint:
 
 
 def footprint(target: str, build_dir: Path, cost: dict[str, int]) -> Footprint:
-    objs = [build_dir / o for o in SHIPPED]
-    sizes = [section_sizes(o) for o in objs]
-    calls = set().union(*(undefined(o) for o in objs))
+    calls = external_calls(build_dir)
     bad = calls - ALLOWED_CALLS
     if bad:
         raise ValueError(f"{target}: shipped code calls {sorted(bad)} (float or libc?)")
     lib = sum(symbol_sizes(build_dir / "replay.elf", calls).values())
-    structs = sum(cost[f"sizeof_{n}"] for n in ("params", "state", "input", "output"))
-    stack, chain = worst_stack(build_dir)
-    return Footprint(target, sum(s["text"] for s in sizes), lib,
-                     sum(s["data"] for s in sizes), sum(s["bss"] for s in sizes), structs,
-                     stack, tuple(chain))
+    sizes = linked_sizes(build_dir, SHIPPED)
+    structs = cost["sizeof_params"] + cost["sizeof_cycle"]
+    step, chain_step = worst_stack(build_dir, "fc_step")
+    cyc, chain_cycle = worst_stack(build_dir, "fc_cycle")
+    return Footprint(target, sizes["text"], lib, sizes["data"], sizes["bss"], structs,
+                     step, cyc, tuple(chain_step), tuple(chain_cycle))
 
 
 # --------------------------------------------------------------------------- table
@@ -270,35 +319,59 @@ def aggregate(costs: list[dict[str, int]]) -> dict[str, int]:
             "stack_max": max(c["stack_max"] for c in costs)}
 
 
-def measure(build_root: Path, vectors: list[Path]) -> list[tuple[Footprint, dict[str, int]]]:
-    """Build every target, replay every vector on it: (footprint, aggregated cost) rows."""
+def frame_vector_files() -> list[Path]:
+    return sorted((FIRMWARE_DIR / "frame_vectors").glob("*.csv"))
+
+
+def replay_all(name: str, bdir: Path, vectors: list[Path], frames: bool
+               ) -> dict[str, int]:
+    costs = []
+    for vec in vectors:
+        cfile = bdir / f"cost_{'f_' if frames else ''}{vec.stem}.txt"
+        res = replay(name, bdir, vec, cfile, frames=frames)
+        if res.returncode != 0:
+            raise RuntimeError(f"{name} {vec.name}: rc {res.returncode} {res.stderr}")
+        costs.append(parse_cost(cfile.read_text()))
+    return combine(costs)
+
+
+def combine(costs: list[dict[str, int]]) -> dict[str, int]:
+    """`aggregate` plus the struct sizes the replays report."""
+    return aggregate(costs) | {k: v for k, v in costs[0].items() if k.startswith("sizeof")}
+
+
+Row = tuple[Footprint, dict[str, int], dict[str, int]]
+
+
+def measure(build_root: Path, vectors: list[Path], frame_vectors: list[Path]) -> list[Row]:
+    """Build every target, replay every vector on it: (footprint, step cost, cycle cost)."""
     rows = []
     for name in TARGETS:
         bdir = build(name, build_root / name)
-        costs = []
-        for vec in vectors:
-            cfile = bdir / f"cost_{vec.stem}.txt"
-            res = replay(name, bdir, vec, cfile)
-            if res.returncode != 0:
-                raise RuntimeError(f"{name} {vec.name}: rc {res.returncode} {res.stderr}")
-            costs.append(parse_cost(cfile.read_text()))
-        rows.append((footprint(name, bdir, costs[0]), aggregate(costs)))
+        step = replay_all(name, bdir, vectors, frames=False)
+        cyc = replay_all(name, bdir, frame_vectors, frames=True)
+        rows.append((footprint(name, bdir, step), step, cyc))
     return rows
 
 
-def table(rows: list[tuple[Footprint, dict[str, int]]]) -> str:
-    head = ("| target (QEMU board) | flash B (code+tables / lib) | RAM B (static / structs) "
-            "| stack B (static / measured) | instr./step mean / max | share of 1 ms "
-            "(max) | clock |")
-    lines = [head, "|" + "---|" * 7]
-    for fp, t in rows:
+def table(rows: list[Row]) -> str:
+    head = ("| target (QEMU board) | flash B (code+tables / lib) "
+            "| RAM B (static / params + cycle) "
+            "| fc_step stack B (static / measured) | fc_step instr. mean / max "
+            "| fc_cycle stack B (static / measured) | fc_cycle instr. mean / max "
+            "| fc_cycle max, share of 1 ms | at |")
+    lines = [head, "|" + "---|" * 9]
+    for fp, st, cy in rows:
         tg = TARGETS[fp.target]
-        mean = t["insn_sum"] / t["steps"]
-        share = 100.0 * t["insn_max"] / (tg.clock_hz * 1e-3)
+        share = 100.0 * cy["insn_max"] / (tg.clock_hz * 1e-3)
         lines.append(
             f"| {fp.target} ({tg.machine}) | {fp.flash} ({fp.text} / {fp.lib}) | "
-            f"{fp.ram} ({fp.data + fp.bss} / {fp.structs}) | {fp.stack} / {t['stack_max']} "
-            f"| {mean:.0f} / {t['insn_max']} | {share:.2f} % | {tg.part} |")
+            f"{fp.ram} ({fp.data + fp.bss} / {fp.structs}) "
+            f"| {fp.stack_step} / {st['stack_max']} "
+            f"| {st['insn_sum'] / st['steps']:.0f} / {st['insn_max']} "
+            f"| {fp.stack_cycle} / {cy['stack_max']} "
+            f"| {cy['insn_sum'] / cy['steps']:.0f} / {cy['insn_max']} "
+            f"| {share:.2f} % | {tg.part} |")
     return "\n".join(lines)
 
 
@@ -314,13 +387,14 @@ def main(argv: list[str] | None = None) -> int:
         tmp = tempfile.mkdtemp(prefix="fc_target_")
     root = args.build or Path(tmp)  # type: ignore[arg-type]
     try:
-        rows = measure(root, vectors)
+        rows = measure(root, vectors, frame_vector_files())
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
     print(table(rows))
-    for fp, t in rows:
-        print(f"{fp.target}: {t['steps']} steps, stack chain {' -> '.join(fp.chain)}")
+    for fp, st, cy in rows:
+        print(f"{fp.target}: {st['steps']} steps, {cy['steps']} periods; deepest chains "
+              f"{' -> '.join(fp.chain_step)}; {' -> '.join(fp.chain_cycle)}")
     return 0
 
 

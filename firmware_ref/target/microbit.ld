@@ -6,5 +6,5 @@ MEMORY
     FLASH (rx) : ORIGIN = 0x00000000, LENGTH = 256K
     RAM (rwx) : ORIGIN = 0x20000000, LENGTH = 16K
 }
-STACK_SIZE = 6K; /* the replay's line buffer is 4 KiB */
+STACK_SIZE = 4K; /* heap (stdio buffers) grows from .bss up to the stack pointer */
 INCLUDE common.ld

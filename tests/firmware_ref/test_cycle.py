@@ -7,6 +7,8 @@ from __future__ import annotations
 import ctypes
 import logging
 import random
+import shutil
+import subprocess
 from pathlib import Path
 
 import can
@@ -16,7 +18,7 @@ from hypothesis import strategies as st
 
 from controller.bus import crc, frames
 from controller.bus.receiver import Receiver
-from controller.fixed.c_step import CStep, build
+from controller.fixed.c_step import FIRMWARE_DIR, CStep, build
 from tests.firmware_ref.c_cycle import VERDICTS, CCycleLib, CRx, CRxInfo, to_c
 
 OWN = {frames.FORCE_CMD_ID, frames.CTRL_STATUS_ID, frames.TELEMETRY_ID}
@@ -154,10 +156,10 @@ def test_c_receiver_decides_as_the_python_receiver(cyc: CCycleLib, specs: list[d
 
 def test_random_frames_cover_every_verdict(cyc: CCycleLib) -> None:
     """The generator above reaches every reason (else the property proves less)."""
-    strategy = st.lists(frame_spec(), min_size=150, max_size=150)
+    strategy = st.lists(frame_spec(), min_size=100, max_size=100)
     seen: set[str | None] = set()
 
-    @settings(max_examples=3, deadline=None, database=None,
+    @settings(max_examples=12, deadline=None, database=None, derandomize=True,
               suppress_health_check=[HealthCheck.large_base_example, HealthCheck.too_slow])
     @given(strategy)
     def run(specs: list[dict]) -> None:
@@ -172,3 +174,77 @@ def test_random_frames_cover_every_verdict(cyc: CCycleLib) -> None:
 
 def test_lib_path_is_the_build(cyc: CCycleLib) -> None:
     assert Path(cyc.step.path).name == "libfc.so" and cyc.cycle_size > 0
+
+
+# ------------------------------------------------------------------ golden frame vectors
+
+FRAME_VECTORS = sorted((FIRMWARE_DIR / "frame_vectors").glob("*.csv"))
+COMPILERS = [cc for cc in ("gcc", "clang") if shutil.which(cc)]
+
+
+@pytest.fixture(scope="module", params=COMPILERS)
+def cycle_build(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+                ) -> Path:
+    out = tmp_path_factory.mktemp(f"fc_cycle_{request.param}")
+    res = subprocess.run(["make", "-C", str(FIRMWARE_DIR), f"BUILD={out}",
+                          f"CC={request.param}", f"{out}/cycle_replay",
+                          f"{out}/cycle_replay_san"], capture_output=True, text=True,
+                         check=False)
+    assert res.returncode == 0 and "warning" not in (res.stdout + res.stderr).lower(), \
+        res.stdout + res.stderr
+    return out
+
+
+def _golden(path: Path) -> str:
+    return "".join(ln for ln in path.read_text().splitlines(keepends=True)
+                   if not ln.startswith("#"))
+
+
+@pytest.mark.parametrize("vec", FRAME_VECTORS, ids=[v.stem for v in FRAME_VECTORS])
+def test_host_cycle_replay_equals_the_python_node(cycle_build: Path, vec: Path) -> None:
+    """Frames in, frames out of the Python node (lockstep, invalid frames injected, a
+    latched fault at the end): fc_cycle sends the same bytes in every period, also
+    under UBSan + ASan."""
+    for binary in ("cycle_replay", "cycle_replay_san"):
+        res = subprocess.run([str(cycle_build / binary), str(vec)], capture_output=True,
+                             text=True, check=False, timeout=120)
+        assert res.returncode == 0 and res.stderr == "", res.stderr
+        assert res.stdout == _golden(vec)
+
+
+def test_frame_vectors_cover_rejections_and_faults() -> None:
+    """The golden runs hold what they are for: every class of invalid frame, a lost
+    frame, and a latched fault commanding zero force afterwards."""
+    text = "".join(p.read_text() for p in FRAME_VECTORS)
+    py = Receiver("controller", OWN, QUIET)
+    for line in text.splitlines():
+        if line.startswith("rx,"):
+            fid, dlc, n, flags, hexdata = line.split(",")[1:]
+            py.receive(can.Message(arbitration_id=int(fid), dlc=int(dlc),
+                                   data=bytes.fromhex(hexdata)[: int(n)],
+                                   is_extended_id=bool(int(flags) & 1),
+                                   is_remote_frame=bool(int(flags) & 2),
+                                   is_error_frame=bool(int(flags) & 4),
+                                   is_fd=bool(int(flags) & 8), check=False))
+    assert set(py.stats.rejected) >= {"BadCrc", "WrongDlc", "OutOfRange", "ReservedBits",
+                                      "UnknownId", "NotClassicCan", "Repeated", "Older"}
+    assert py.stats.lost >= 1 and py.stats.ignored_own >= 1
+    for fault in (frames.Fault.PEER_FAULT, frames.Fault.LIMIT_FORCE):
+        assert any(f"tx,{frames.CTRL_STATUS_ID}," in ln and frames.decode(
+            frames.CTRL_STATUS_ID, bytes.fromhex(ln.split(",")[5]), 8).faults & fault
+            for ln in text.splitlines())
+
+
+def test_cycle_replay_rejects_bad_files(cycle_build: Path, tmp_path: Path) -> None:
+    good = _golden(FRAME_VECTORS[0]).splitlines()
+    cases = {"no_limits": good[0] + "\nperiod,0\n",
+             "rx_outside_period": "\n".join(good[:2]) + "\nrx,16,8,8,0,0011223344556677\n",
+             "bad_hex": "\n".join(good[:3]) + "\nrx,16,8,8,0,00112233445566zz\n",
+             "missing_ref": "\n".join(good[:3]) + "\n" + next(
+                 ln for ln in good if ln.startswith("rx,16,8,8,0,")) + "\n"}
+    for name, text in cases.items():
+        f = tmp_path / f"{name}.csv"
+        f.write_text(text)
+        res = subprocess.run([str(cycle_build / "cycle_replay"), str(f)], capture_output=True,
+                             text=True, check=False)
+        assert res.returncode == 2 and res.stderr.startswith("replay: line"), (name, res)

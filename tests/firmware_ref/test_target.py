@@ -18,6 +18,7 @@ import pytest
 from controller.fixed.c_step import FIRMWARE_DIR
 
 VECTORS = sorted((FIRMWARE_DIR / "vectors").glob("*.csv"))
+FRAME_VECTORS = sorted((FIRMWARE_DIR / "frame_vectors").glob("*.csv"))
 
 
 def _load_measure() -> ModuleType:
@@ -46,18 +47,35 @@ def target_builds(arm_tools: None, tmp_path_factory: pytest.TempPathFactory
     return {t: measure.build(t, root / t) for t in TARGETS}
 
 
-@pytest.fixture(scope="session")
-def replays(target_builds: dict[str, Path]
-            ) -> dict[tuple[str, str], tuple[subprocess.CompletedProcess[str], dict[str, int]]]:
-    """Every vector on every target, once: (QEMU result, cost figures)."""
+Replays = dict[tuple[str, str], tuple[subprocess.CompletedProcess[str], dict[str, int]]]
+
+
+def _replay_all(target_builds: dict[str, Path], vectors: list[Path], frames: bool
+                ) -> Replays:
     out = {}
     for t, bdir in target_builds.items():
-        for vec in VECTORS:
-            cfile = bdir / f"cost_{vec.stem}.txt"
-            res = measure.replay(t, bdir, vec, cfile)
+        for vec in vectors:
+            cfile = bdir / f"cost_{'f_' if frames else ''}{vec.stem}.txt"
+            res = measure.replay(t, bdir, vec, cfile, frames=frames)
             cost = measure.parse_cost(cfile.read_text()) if res.returncode == 0 else {}
             out[(t, vec.stem)] = (res, cost)
     return out
+
+
+@pytest.fixture(scope="session")
+def replays(target_builds: dict[str, Path]) -> Replays:
+    """Every step vector on every target, once: (QEMU result, cost figures)."""
+    return _replay_all(target_builds, VECTORS, frames=False)
+
+
+@pytest.fixture(scope="session")
+def frame_replays(target_builds: dict[str, Path]) -> Replays:
+    """Every frame vector through fc_cycle on every target, once."""
+    return _replay_all(target_builds, FRAME_VECTORS, frames=True)
+
+
+def _costs(replays: Replays, target: str) -> list[dict[str, int]]:
+    return [c for (t, _), (_, c) in replays.items() if t == target]
 
 
 def _golden_text(path: Path) -> str:
@@ -70,22 +88,34 @@ def test_target_objects_call_no_float_or_libc(target_builds: dict[str, Path],
                                               target: str) -> None:
     """Soft float would show as __aeabi_f*/d* calls, libm as sin/exp: only the integer
     helpers (and struct copies) are called; no VFP instruction in the code."""
-    obj = target_builds[target] / "fc.o"
-    assert measure.undefined(obj) <= measure.ALLOWED_CALLS
-    dis = subprocess.run(["arm-none-eabi-objdump", "-d", "--no-show-raw-insn", str(obj)],
-                         capture_output=True, text=True, check=True).stdout
-    assert "fc_step" in dis
-    ops = [ln.split("\t")[1] for ln in dis.splitlines() if ln.count("\t") >= 1 and ":" in ln]
-    assert ops and not [op for op in ops if op.startswith("v")]  # VFP mnemonics: v*
+    assert measure.external_calls(target_builds[target]) <= measure.ALLOWED_CALLS
+    for name in measure.SHIPPED:
+        obj = target_builds[target] / name
+        dis = subprocess.run(["arm-none-eabi-objdump", "-d", "--no-show-raw-insn", str(obj)],
+                             capture_output=True, text=True, check=True).stdout
+        ops = [ln.split("\t")[1] for ln in dis.splitlines() if ln.count("\t") >= 1 and ":" in ln]
+        assert ops and not [op for op in ops if op.startswith("v")], name  # VFP: v*
 
 
 @pytest.mark.parametrize("vec", VECTORS, ids=[v.stem for v in VECTORS])
 @pytest.mark.parametrize("target", TARGETS)
-def test_target_replay_equals_host(replays: dict, target: str, vec: Path) -> None:
+def test_target_replay_equals_host(replays: Replays, target: str, vec: Path) -> None:
     res, cost = replays[(target, vec.stem)]
     assert res.returncode == 0, res.stderr
     assert res.stdout == _golden_text(vec)
     assert cost["steps"] == _golden_text(vec).count("\nstep,")
+
+
+@pytest.mark.parametrize("vec", FRAME_VECTORS, ids=[v.stem for v in FRAME_VECTORS])
+@pytest.mark.parametrize("target", TARGETS)
+def test_target_frame_replay_equals_host(frame_replays: Replays, target: str, vec: Path
+                                         ) -> None:
+    """fc_cycle on the target sends, period by period, the frames the Python node sent
+    (the host's cycle_replay prints the same: tests/firmware_ref/test_cycle.py)."""
+    res, cost = frame_replays[(target, vec.stem)]
+    assert res.returncode == 0, res.stderr
+    assert res.stdout == _golden_text(vec)
+    assert cost["steps"] == _golden_text(vec).count("period,")
 
 
 def test_replay_image_reports_a_bad_file(target_builds: dict[str, Path],
@@ -98,7 +128,7 @@ def test_replay_image_reports_a_bad_file(target_builds: dict[str, Path],
 
 @pytest.mark.parametrize("target", TARGETS)
 def test_instruction_count_is_deterministic_and_calibrated(
-        replays: dict, target_builds: dict[str, Path], target: str) -> None:
+        replays: Replays, target_builds: dict[str, Path], target: str) -> None:
     """Under -icount a second run counts the same instructions; 256 NOPs take ~256 x
     (board clock x 2^10 ns) ticks."""
     vec = VECTORS[0]
@@ -115,19 +145,21 @@ def test_instruction_count_is_deterministic_and_calibrated(
 
 
 @pytest.mark.parametrize("target", TARGETS)
-def test_footprint_within_budget(replays: dict, target_builds: dict[str, Path],
-                                 target: str) -> None:
-    """Regression budgets (measure.BUDGETS) on the step's static worst-case stack and the
-    shipped text; the painted-stack measurement over all vectors must not exceed the
-    static bound (else the call graph misses something)."""
-    _, cost = replays[(target, VECTORS[0].stem)]
-    fp = measure.footprint(target, target_builds[target], cost)
+def test_footprint_within_budget(replays: Replays, frame_replays: Replays,
+                                 target_builds: dict[str, Path], target: str) -> None:
+    """Regression budgets (measure.BUDGETS) on the static worst-case stack of fc_step and
+    fc_cycle and on the shipped text; the painted-stack measurement over all vectors must
+    not exceed the static bound (else the call graph misses something)."""
+    step = measure.combine(_costs(replays, target))
+    cyc = measure.combine(_costs(frame_replays, target))
+    fp = measure.footprint(target, target_builds[target], step)
     budget = measure.BUDGETS[target]
-    measured = max(c["stack_max"] for (t, _), (_, c) in replays.items() if t == target)
-    assert 0 < measured <= fp.stack, (measured, fp.chain)
-    assert fp.stack <= budget["stack"], f"{target}: stack {fp.stack} B > {budget}"
+    assert 0 < step["stack_max"] <= fp.stack_step, (step, fp.chain_step)
+    assert 0 < cyc["stack_max"] <= fp.stack_cycle, (cyc, fp.chain_cycle)
+    assert fp.chain_step[0] == "fc_step" and fp.chain_cycle[0] == "fc_cycle"
+    assert fp.stack_step <= budget["stack_step"], f"{target}: {fp} > {budget}"
+    assert fp.stack_cycle <= budget["stack_cycle"], f"{target}: {fp} > {budget}"
     assert fp.text <= budget["text"], f"{target}: text {fp.text} B > {budget}"
-    assert fp.chain[0] == "fc_step"
 
 
 def test_worst_stack_takes_the_deepest_chain_and_refuses_recursion(
@@ -158,14 +190,14 @@ def test_worst_stack_takes_the_deepest_chain_and_refuses_recursion(
         measure.worst_stack(bdir)
 
 
-def test_readme_table_is_the_measured_one(replays: dict, target_builds: dict[str, Path]
-                                          ) -> None:
+def test_readme_table_is_the_measured_one(replays: Replays, frame_replays: Replays,
+                                          target_builds: dict[str, Path]) -> None:
     """firmware_ref/README.md's footprint table is what measure.py gives on this build."""
     rows = []
     for t in TARGETS:
-        costs = [c for (tt, _), (_, c) in replays.items() if tt == t]
-        rows.append((measure.footprint(t, target_builds[t], costs[0]),
-                     measure.aggregate(costs)))
+        step = measure.combine(_costs(replays, t))
+        rows.append((measure.footprint(t, target_builds[t], step), step,
+                     measure.combine(_costs(frame_replays, t))))
     readme = (FIRMWARE_DIR / "README.md").read_text()
     start, end = "<!-- fc-target-table -->\n", "\n<!-- /fc-target-table -->"
     documented = readme[readme.index(start) + len(start):readme.index(end)]
