@@ -273,7 +273,7 @@ static void latch(fc_cycle_t *c, uint32_t flag, int send)
     c->latched = flag;
     c->mode = FC_MODE_FAULT;
     if (send) send_status(c, c->tick > 0 ? c->tick : 0);
-    c->heartbeat_at = (int32_t)c->periods + (int32_t)FC_STATUS_PERIOD;
+    c->heartbeat_at = (int32_t)c->periods - 1 + (int32_t)FC_STATUS_PERIOD; /* this period + 10 */
 }
 
 static int32_t telemetry_word(int64_t acc_q40)
@@ -301,7 +301,7 @@ static void on_sample(fc_cycle_t *c, const fc_rx_info_t *fb, fc_ref_fn ref, void
         }
     }
     if (c->latched == 0u) {
-        fc_input_t in;
+        fc_input_t in = {0, 0, 0, 0, 0};
         int64_t u;
         ref(user, tick, &in);
         in.x = fb->position;

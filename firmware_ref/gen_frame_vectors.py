@@ -10,7 +10,8 @@ drive's DRIVE_STATUS goes out on its phase, invalid frames are injected on a fix
 duplicate, an older tick, a lost FEEDBACK), each frame is handed to
 `ControllerNode.on_message`, and what the node sends on its (python-can virtual) bus is
 recorded; the plant then applies the FORCE_CMD answering k. Each case ends in a latched
-fault (the drive's FAULT, or the force limit), so the zero-force path is in the vectors.
+fault (the drive's FAULT, the force, velocity or position limit), so the zero-force path
+is in the vectors.
 
 File format (firmware_ref/cycle_io.c reads it; '#' lines are comments):
     params,<44 words of fc_params_t>
@@ -69,6 +70,11 @@ CASES = (
     FrameCase("step_force_limit", "step", (Tone(0.02, 5.0),), 600,
               Limits(force=20.0, x_min=-3.9, x_max=3.9, v_max=3.9),
               overrides={"theta0_scale": 1.5}),
+    # the velocity limit trips at tick 178, the position limit (x_min) at tick 323
+    FrameCase("sine_velocity_limit", "sine", (Tone(0.01, 2.0),), 400,
+              Limits(force=1e3, x_min=-3.9, x_max=3.9, v_max=0.1)),
+    FrameCase("sine_position_limit", "sine", (Tone(0.01, 2.0),), 500,
+              Limits(force=1e3, x_min=-0.02, x_max=3.9, v_max=3.9)),
 )
 
 #: period -> what is injected (before the period's FEEDBACK unless it says after)

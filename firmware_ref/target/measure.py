@@ -1,7 +1,7 @@
 """Build firmware_ref for the Cortex-M targets, replay golden vectors in qemu-system-arm,
 and measure footprint and cost per step (the table of firmware_ref/README.md).
 
-    python firmware_ref/target/measure.py [--build DIR] [--vectors DIR]
+    python firmware_ref/target/measure.py [--build DIR] [--vectors DIR] [--readme]
 
 Per target: flash (the shipped objects' .text/.rodata/.data plus the library routines
 they call, sizes from the linked image), static RAM (the firmware's own .data/.bss and
@@ -340,6 +340,7 @@ def combine(costs: list[dict[str, int]]) -> dict[str, int]:
     return aggregate(costs) | {k: v for k, v in costs[0].items() if k.startswith("sizeof")}
 
 
+README_START, README_END = "<!-- fc-target-table -->\n", "\n<!-- /fc-target-table -->"
 Row = tuple[Footprint, dict[str, int], dict[str, int]]
 
 
@@ -379,6 +380,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--build", type=Path, default=None)
     ap.add_argument("--vectors", type=Path, default=FIRMWARE_DIR / "vectors")
+    ap.add_argument("--readme", action="store_true",
+                    help="write the table into firmware_ref/README.md")
     args = ap.parse_args(argv)
     ensure_tools()
     vectors = sorted(args.vectors.glob("*.csv"))
@@ -392,6 +395,11 @@ def main(argv: list[str] | None = None) -> int:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
     print(table(rows))
+    if args.readme:
+        readme = FIRMWARE_DIR / "README.md"
+        text = readme.read_text()
+        a = text.index(README_START) + len(README_START)
+        readme.write_text(text[:a] + table(rows) + text[text.index(README_END):])
     for fp, st, cy in rows:
         print(f"{fp.target}: {st['steps']} steps, {cy['steps']} periods; deepest chains "
               f"{' -> '.join(fp.chain_step)}; {' -> '.join(fp.chain_cycle)}")

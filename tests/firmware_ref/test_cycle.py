@@ -19,7 +19,18 @@ from hypothesis import strategies as st
 from controller.bus import crc, frames
 from controller.bus.receiver import Receiver
 from controller.fixed.c_step import FIRMWARE_DIR, CStep, build
-from tests.firmware_ref.c_cycle import VERDICTS, CCycleLib, CRx, CRxInfo, to_c
+from controller.fixed.vectors import parse_vectors
+from controller.node import Limits
+from tests.firmware_ref.c_cycle import (
+    REF_FN,
+    VERDICTS,
+    CCycleLib,
+    CFrame,
+    CRx,
+    CRxInfo,
+    c_limits,
+    to_c,
+)
 
 OWN = {frames.FORCE_CMD_ID, frames.CTRL_STATUS_ID, frames.TELEMETRY_ID}
 IDS = [frames.FEEDBACK_ID, frames.DRIVE_STATUS_ID, *sorted(OWN)]
@@ -229,7 +240,8 @@ def test_frame_vectors_cover_rejections_and_faults() -> None:
     assert set(py.stats.rejected) >= {"BadCrc", "WrongDlc", "OutOfRange", "ReservedBits",
                                       "UnknownId", "NotClassicCan", "Repeated", "Older"}
     assert py.stats.lost >= 1 and py.stats.ignored_own >= 1
-    for fault in (frames.Fault.PEER_FAULT, frames.Fault.LIMIT_FORCE):
+    for fault in (frames.Fault.PEER_FAULT, frames.Fault.LIMIT_FORCE,
+                  frames.Fault.LIMIT_VELOCITY, frames.Fault.LIMIT_POSITION):
         assert any(f"tx,{frames.CTRL_STATUS_ID}," in ln and frames.decode(
             frames.CTRL_STATUS_ID, bytes.fromhex(ln.split(",")[5]), 8).faults & fault
             for ln in text.splitlines())
@@ -248,3 +260,50 @@ def test_cycle_replay_rejects_bad_files(cycle_build: Path, tmp_path: Path) -> No
         res = subprocess.run([str(cycle_build / "cycle_replay"), str(f)], capture_output=True,
                              text=True, check=False)
         assert res.returncode == 2 and res.stderr.startswith("replay: line"), (name, res)
+
+
+# ------------------------------------------------------------------ stale (periods)
+
+
+def _decode_tx(f: CFrame) -> object:
+    return frames.decode(f.id, bytes(f.data[: f.len]), f.dlc)
+
+
+@pytest.mark.parametrize("invalid", [False, True], ids=["silent", "invalid_feedback"])
+def test_stale_feedback_latches_after_stale_cycles_periods(cyc: CCycleLib,
+                                                           invalid: bool) -> None:
+    """FEEDBACK_STALE after `stale_cycles` periods without a valid FEEDBACK (rejected
+    ones do not count): CTRL_STATUS at once, FAULT, then zero force when feedback
+    returns and a CTRL_STATUS every 10 periods while it does not."""
+    golden = parse_vectors(sorted((FIRMWARE_DIR / "vectors").glob("*.csv"))[0].read_text())
+    params = cyc.step.params(golden.params)
+    lim = c_limits(Limits(), stale_cycles=10)
+    mem = ctypes.create_string_buffer(cyc.cycle_size)
+    cyc.lib.fc_cycle_init(mem, ctypes.byref(params), ctypes.byref(lim))
+    ref = REF_FN(lambda user, tick, inp: None)  # nominal reference 0 (words preset 0)
+    tx = (CFrame * 16)()
+
+    def period(k: int, send: bool) -> list[object]:
+        fb = frames.encode_feedback(frames.Feedback(0.0, 0.0, k))
+        data = bytearray(fb.data)
+        if not send and invalid:
+            data[7] ^= 1  # bad CRC: rejected, not feedback
+        rx = (CFrame * 1)(to_c(can.Message(arbitration_id=fb.arbitration_id, data=bytes(data),
+                                          is_extended_id=False)))
+        n = cyc.lib.fc_cycle(mem, rx, 1 if (send or invalid) else 0, 0, ref, None, tx, 16)
+        return [_decode_tx(tx[i]) for i in range(n)]
+
+    for k in range(3):
+        out = period(k, True)
+        assert isinstance(out[0], frames.ForceCommand), out
+        assert not any(isinstance(o, frames.Status) for o in out), out  # no fault
+    quiet = [period(k, False) for k in range(3, 3 + 10)]
+    assert all(not o for o in quiet[:9]), quiet[:9]  # 9 periods: nothing yet
+    (status,) = quiet[9]  # the 10th period without valid feedback: latched, reported
+    assert isinstance(status, frames.Status) and status.mode is frames.Mode.FAULT
+    assert status.faults & frames.Fault.FEEDBACK_STALE
+    heartbeats = [o for k in range(13, 13 + 30) for o in period(k, False)]
+    assert len(heartbeats) == 3 and all(isinstance(h, frames.Status) for h in heartbeats)
+    back = period(43, True)
+    cmd = back[0]
+    assert isinstance(cmd, frames.ForceCommand) and cmd.force == 0.0 and cmd.tick == 43

@@ -199,6 +199,6 @@ def test_readme_table_is_the_measured_one(replays: Replays, frame_replays: Repla
         rows.append((measure.footprint(t, target_builds[t], step), step,
                      measure.combine(_costs(frame_replays, t))))
     readme = (FIRMWARE_DIR / "README.md").read_text()
-    start, end = "<!-- fc-target-table -->\n", "\n<!-- /fc-target-table -->"
+    start, end = measure.README_START, measure.README_END
     documented = readme[readme.index(start) + len(start):readme.index(end)]
     assert documented == measure.table(rows)
