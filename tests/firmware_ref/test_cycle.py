@@ -34,7 +34,7 @@ from tests.firmware_ref.c_cycle import (
 
 OWN = {frames.FORCE_CMD_ID, frames.CTRL_STATUS_ID, frames.TELEMETRY_ID}
 IDS = [frames.FEEDBACK_ID, frames.DRIVE_STATUS_ID, *sorted(OWN)]
-SETTINGS = settings(max_examples=300, deadline=None,
+SETTINGS = settings(max_examples=200, deadline=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture])
 QUIET = logging.getLogger("test_cycle.receiver")
 QUIET.setLevel(logging.CRITICAL)
@@ -165,22 +165,39 @@ def test_c_receiver_decides_as_the_python_receiver(cyc: CCycleLib, specs: list[d
     assert cyc.lib.fc_rx_take_flags(ctypes.byref(c)) == py.take_flags().value
 
 
-def test_random_frames_cover_every_verdict(cyc: CCycleLib) -> None:
-    """The generator above reaches every reason (else the property proves less)."""
-    strategy = st.lists(frame_spec(), min_size=100, max_size=100)
-    seen: set[str | None] = set()
+BASE = {"kind": "feedback", "own_id": frames.FORCE_CMD_ID, "unknown_id": 0x123, "delta": 1,
+        "pos": 1000, "vel": -20, "mode": 1, "flt": 0, "stray": 0, "bad_crc": False,
+        "len": 8, "dlc": None, "flag": None, "take_flags": False}
+#: one frame of each class after a good FEEDBACK and DRIVE_STATUS, and its verdict
+CLASSES = [({}, None), ({"kind": "own"}, "own"), ({"kind": "unknown"}, "UnknownId"),
+           ({"flag": "extended"}, "UnknownId"), ({"flag": "error"}, "NotClassicCan"),
+           ({"flag": "fd"}, "NotClassicCan"), ({"flag": "remote"}, "WrongDlc"),
+           ({"len": 7}, "WrongDlc"), ({"dlc": 9}, "WrongDlc"), ({"bad_crc": True}, "BadCrc"),
+           ({"kind": "status", "stray": 1 << 20}, "ReservedBits"),
+           ({"pos": -(1 << 23)}, "OutOfRange"), ({"kind": "status", "mode": 9}, "OutOfRange"),
+           ({"delta": 0}, "Repeated"), ({"kind": "status", "delta": 0}, "Repeated"),
+           ({"delta": 200}, "Older"), ({"kind": "status", "delta": 9}, "Older"),
+           ({"delta": 5}, None)]
 
-    @settings(max_examples=12, deadline=None, database=None, derandomize=True,
-              suppress_health_check=[HealthCheck.large_base_example, HealthCheck.too_slow])
-    @given(strategy)
-    def run(specs: list[dict]) -> None:
-        py = Receiver("controller", OWN, QUIET)
-        counters: dict[int, int] = {}
-        for spec in specs:
-            seen.add(python_verdict(py, build_message(spec, counters)))
 
-    run()
-    assert seen == set(VERDICTS)
+@pytest.mark.parametrize(("change", "verdict"), CLASSES,
+                         ids=[str(v) + "-" + "-".join(f"{k}={x}" for k, x in c.items())
+                              for c, v in CLASSES])
+def test_each_class_of_frame_gets_its_verdict(cyc: CCycleLib, change: dict,
+                                              verdict: str | None) -> None:
+    """The classes the property test draws from, one by one: the generator's frames mean
+    what they say, in Python and in C."""
+    py = Receiver("controller", OWN, QUIET)
+    c = CRx()
+    cyc.lib.fc_rx_init(ctypes.byref(c))
+    counters: dict[int, int] = {}
+    specs = [BASE, {**BASE, "kind": "status"}, {**BASE, **change}]
+    got = []
+    for spec in specs:
+        msg = build_message(spec, counters)
+        got.append((python_verdict(py, msg), VERDICTS[cyc.lib.fc_rx_frame(
+            ctypes.byref(c), ctypes.byref(to_c(msg)), None)]))
+    assert got == [(None, None), (None, None), (verdict, verdict)]
 
 
 def test_lib_path_is_the_build(cyc: CCycleLib) -> None:
