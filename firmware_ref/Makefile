@@ -21,7 +21,7 @@ WARN := -std=c99 -pedantic -Wall -Wextra -Wconversion -Werror
 ALL_CFLAGS = $(WARN) $(OPT) $(CFLAGS)
 SAN := -fsanitize=undefined,address -fno-sanitize-recover=all -fno-omit-frame-pointer -g -O1
 HDR := fc.h fc_q.h fc_formats.h fc_tables.h
-CYC_HDR := fc_cycle.h fc_can.h fc_can_profile.h
+CYC_HDR := fc_cycle.h fc_can.h fc_can_profile.h fc_crc_table.h
 # x86 SSE/AVX/x87 arithmetic and conversions (plain moves through xmm are not float math)
 FLOAT_OPS := (cvt[a-z0-9]*|(v?(add|sub|mul|div|sqrt|min|max|u?comi|round)[sp][sd])|vfn?m(add|sub)[0-9a-z]*|f(ld|st|ild|ist|add|sub|mul|div|sqrt|cos|sin)[a-z]*)
 

@@ -8,6 +8,7 @@
 #include <string.h>
 
 #include "fc_can.h"
+#include "fc_crc_table.h"
 #include "fc_q.h"
 
 /* the wire words are the step's words (FEEDBACK -> fc_input_t, fc_output_t -> FORCE_CMD) */
@@ -26,15 +27,9 @@
 
 uint8_t fc_crc8_j1850(const uint8_t *data, size_t n)
 {
-    uint32_t crc = FC_CRC_INIT;
+    uint8_t crc = FC_CRC_INIT;
     size_t i;
-    int b;
-    for (i = 0; i < n; i++) {
-        crc ^= data[i];
-        for (b = 0; b < 8; b++) {
-            crc = (crc & 0x80u) != 0u ? ((crc << 1) ^ FC_CRC_POLY) & 0xFFu : (crc << 1) & 0xFFu;
-        }
-    }
+    for (i = 0; i < n; i++) crc = fc_crc8_table[crc ^ data[i]];
     return (uint8_t)(crc ^ FC_CRC_XOROUT);
 }
 

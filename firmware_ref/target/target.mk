@@ -24,7 +24,7 @@ FW_CFLAGS = $(WARN) $(OPT) $(ARCH) -ffunction-sections -fdata-sections $(CFLAGS)
 # the shipped objects: stack use and call graph per function for the footprint check
 SU_FLAGS := -fstack-usage -fcallgraph-info=su
 HDR := fc.h fc_q.h fc_formats.h fc_tables.h
-CYC_HDR := fc_cycle.h fc_can.h fc_can_profile.h
+CYC_HDR := fc_cycle.h fc_can.h fc_can_profile.h fc_crc_table.h
 # the replay's own code (stdio over semihosting): C99 + the asm of the counters
 APP_CFLAGS = $(filter-out -pedantic,$(FW_CFLAGS)) -Itarget -I.
 LDFLAGS_T := -nostartfiles -Ltarget -T$(BOARD).ld -Wl,--gc-sections \
