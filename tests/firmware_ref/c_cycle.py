@@ -5,14 +5,15 @@ frames, and the receiver's verdict names (those of controller/bus/frames.py)."""
 from __future__ import annotations
 
 import ctypes
-import math
+import runpy
 from typing import Any
 
 import can
 
-from controller.bus import dbc
-from controller.fixed.c_step import CStep
+from controller.fixed.c_step import FIRMWARE_DIR, CStep
 from controller.node import Limits
+
+_GEN = runpy.run_path(str(FIRMWARE_DIR / "gen_frame_vectors.py"))
 
 _U8, _U32, _I32 = ctypes.c_uint8, ctypes.c_uint32, ctypes.c_int32
 
@@ -99,14 +100,6 @@ def frame_bytes(f: CFrame) -> tuple[int, bytes]:
 
 
 def c_limits(lim: Limits, stale_cycles: int) -> Any:
-    """controller.node.Limits as the C cycle's inclusive wire-word limits (exact)."""
-    qx = dbc.signal_format("FEEDBACK", "Position").frac_bits
-    qv = dbc.signal_format("FEEDBACK", "Velocity").frac_bits
-    qu = dbc.signal_format("FORCE_CMD", "Force").frac_bits
-    c = CLimits()
-    c.x_min = math.ceil(math.ldexp(lim.x_min, qx))
-    c.x_max = math.floor(math.ldexp(lim.x_max, qx))
-    c.v_max = math.floor(math.ldexp(lim.v_max, qv))
-    c.u_max = min(math.floor(math.ldexp(lim.force, qu)), (1 << 31) - 1)
-    c.stale_cycles = stale_cycles
-    return c
+    """controller.node.Limits as the C cycle's inclusive wire-word limits (exact; the
+    conversion of firmware_ref/gen_frame_vectors.py)."""
+    return CLimits(*_GEN["limit_words"](lim, stale_cycles))
