@@ -1,0 +1,56 @@
+"""The identification experiments offline: `IdentificationProgram` against the plant
+library through the CAN wire model of a drive profile (`WireModel`), as the HIL would.
+
+The profiles: ``friction-hil`` (this project's frames: Q2.21 position and velocity, Q15.16
+force, no delay) and ``cia402`` (position and velocity in encoder increments, torque in
+per mille, one SYNC of delay).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from controller.bench.closed_loop import Trace, WireModel, run_closed_loop
+from controller.bus.cia402 import AxisScaling
+from controller.law.experiments import IdentificationProgram, Plan
+from controller.law.reference import Reference, Step
+from plant_emulator.params import PlantParams
+from plant_emulator.stepper import Plant, PlantState
+
+PROFILES = ("friction-hil", "cia402")
+#: One position LSB of this project's FEEDBACK frame (Q2.21) [m].
+OWN_POSITION_LSB = 2.0 ** -21
+
+
+@dataclass(frozen=True)
+class WireInfo:
+    """What the identification needs to know of the link: the command delay [ticks] and
+    the encoder's resolution (one position increment) [m]."""
+
+    profile: str
+    delay: int
+    encoder: float
+
+
+def wire_for(profile: str, scaling: AxisScaling | None = None) -> tuple[WireModel, WireInfo]:
+    """The wire model of a profile and what the fit needs of it."""
+    if profile == "cia402":
+        sc = scaling or AxisScaling()
+        return WireModel.cia402(sc), WireInfo(profile, 1, sc.metres_per_increment)
+    if profile == "friction-hil":
+        return WireModel.can(), WireInfo(profile, 0, OWN_POSITION_LSB)
+    raise ValueError(f"unknown drive profile {profile!r}; known: {', '.join(PROFILES)}")
+
+
+def run_identification(plan: Plan, plant: PlantParams, profile: str = "cia402",
+                       scaling: AxisScaling | None = None, x_start: float | None = None,
+                       progress: Callable[[float], None] | None = None,
+                       ) -> tuple[Trace, IdentificationProgram, WireInfo]:
+    """Run the plan's experiments in the closed loop; the trace has the wire columns."""
+    wire, info = wire_for(profile, scaling)
+    program = IdentificationProgram(plan)
+    x0 = plan.x_start if x_start is None else x_start
+    trace = run_closed_loop(program, Plant(plant), Reference(Step(0.0)), plan.duration,
+                            state=PlantState(x=x0), progress=progress, wire=wire)
+    return trace, program, info
