@@ -35,6 +35,10 @@ UNITS: dict[str, dict[str, float]] = {
     "N/m": {"N/m": 1.0},
     "N s/m": {"N s/m": 1.0},
     "N/(m s)": {"N/(m s)": 1.0},
+    "kg": {"kg": 1.0, "g": 1e-3},
+    "N/s": {"N/s": 1.0},
+    "m/s^2": {"m/s^2": 1.0, "mm/s^2": 1e-3},
+    "1/s": {"1/s": 1.0},
 }
 _QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.+?)\s*$")
 
@@ -152,6 +156,20 @@ KEYS: dict[str, dict[str, Key]] = {
                "master_heartbeat_timeout": Key("master_heartbeat_timeout", _q("s")),
                "rpdo_timeout_cycles": Key("rpdo_timeout_cycles", _INT)},
 }
+#: [plant]: the axis as identified (``identify`` writes it; ``hil --set plant.NAME=VALUE``
+#: emulates it; ``run`` ignores it). None: a plain string.
+PLANT_UNITS: dict[str, str | None] = {
+    "m": "kg", "alpha0": "N", "alpha1": "N", "v0": "m/s", "b": "N s/m", "sigma0": "N/m",
+    "sigma1": "N s/m", "vc": "m/s", "stribeck": None,
+}
+#: [identify]: the identification experiments' settings (`IdentifySettings`); None: a count.
+IDENTIFY_UNITS: dict[str, str | None] = {
+    "ramp_rate": "N/s", "v_detect": "m/s", "v_lo": "m/s", "v_hi": "m/s", "n_speeds": None,
+    "accel": "m/s^2", "settle_distance": "m", "settle_time": "s", "measure_distance": "m",
+    "measure_time": "s", "pulse_speed": "m/s", "mass_hz": "Hz", "mass_periods": None,
+    "presliding_fraction": None, "presliding_periods": None, "loop_kv": None,
+    "loop_wi": "1/s", "rest": "s",
+}
 #: Keys a unit suffix would make a known key ("force_limit_N"): a clearer error.
 _SUFFIXED = re.compile(r"^(.+?)_(m|mm|s|ms|hz|n|mnm|m_per_s)$", re.IGNORECASE)
 
@@ -178,9 +196,12 @@ def load_axis_config(path: str | Path) -> dict[str, Any]:
         raise CliError(f"--config {path}: not valid TOML: {exc}") from None
     values: dict[str, Any] = {}
     for section, body in doc.items():
+        if section in ("plant", "identify"):
+            values[section] = _scoped(body, section, f"{path}: [{section}]")
+            continue
         if section not in KEYS:
             raise CliError(f"{path}: unknown section [{section}]; known: "
-                           f"{', '.join(f'[{s}]' for s in KEYS)}")
+                           f"{', '.join(f'[{s}]' for s in (*KEYS, 'plant', 'identify'))}")
         if not isinstance(body, dict):
             raise CliError(f"{path}: {section} must be a table [{section}]")
         for key, raw in body.items():
@@ -196,6 +217,30 @@ def load_axis_config(path: str | Path) -> dict[str, Any]:
         eds = Path(values["eds"])
         values["eds"] = str(eds if eds.is_absolute() else path.parent / eds)
     return values
+
+
+def _scoped(body: object, section: str, where: str) -> list[str]:
+    """[plant] / [identify] as ``SECTION.NAME=VALUE`` items (SI units)."""
+    units = PLANT_UNITS if section == "plant" else IDENTIFY_UNITS
+    if not isinstance(body, dict):
+        raise CliError(f"{where} must be a table")
+    items = []
+    for key, raw in body.items():
+        if key not in units:
+            raise CliError(f"{where.split(': ')[0]}: {_unknown(section, key, units)}")
+        unit = units[key]
+        w = f"{where} {key}"
+        if unit is not None:
+            value: object = quantity(raw, unit, w)
+        elif key == "stribeck":
+            value = _STR(raw, w)
+        elif key.endswith(("periods", "speeds")):
+            value = _INT(raw, w)
+        else:
+            value = _FLOAT(raw, w)
+        items.append(f"{section}.{key}={value}" if isinstance(value, str)
+                     else f"{section}.{key}={value!r}")
+    return items
 
 
 def _params(body: object, where: str) -> list[str]:

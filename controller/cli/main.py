@@ -11,11 +11,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from controller.cli import compare, hil, montecarlo, pe, reproduce, simulate, sweep
+from controller.cli import compare, hil, identify, montecarlo, pe, reproduce, simulate, sweep
 from controller.cli.errors import EXIT_CODES_HELP, EXIT_USAGE, PROG, CliError, version
 
 #: Subcommand modules, in help order.
-COMMANDS = (simulate, compare, reproduce, sweep, montecarlo, pe, hil)
+COMMANDS = (simulate, compare, reproduce, sweep, montecarlo, pe, hil, identify)
 
 
 def build_parser() -> argparse.ArgumentParser:

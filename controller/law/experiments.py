@@ -40,16 +40,18 @@ class Window:
     x_max: float = 0.1
     v_max: float = 0.5
     force_limit: float = 5.0
-    margin: float = 0.01
+    margin: float = -1.0  # < 0: 10 mm, or a tenth of the window if that is smaller
 
     def __post_init__(self) -> None:
+        if self.margin < 0:
+            object.__setattr__(self, "margin", min(0.01, 0.1 * (self.x_max - self.x_min)))
         for f in fields(self):
             if not math.isfinite(getattr(self, f.name)):
                 raise ValueError(f"window {f.name} must be finite")
         if not self.x_min < self.x_max:
             raise ValueError(f"x_min {self.x_min:g} m must be below x_max {self.x_max:g} m")
-        if self.v_max <= 0 or self.force_limit <= 0 or self.margin < 0:
-            raise ValueError("v_max and force_limit must be > 0, margin >= 0")
+        if self.v_max <= 0 or self.force_limit <= 0:
+            raise ValueError("v_max and force_limit must be > 0")
 
     @property
     def centre(self) -> float:
@@ -275,17 +277,20 @@ def plan_experiments(window: Window, settings: IdentifySettings | None = None,
 
     add("rest", 1, n(s.rest), {}, (0.0, 0.0))
     f_max = w.force_max
+    side = min(room, x0 - w.margin - w.x_min)
+    ramp_guard = min(RAMP_GUARD, 0.4 * side)
     ramp_s = f_max / s.ramp_rate + s.rest + 0.5
     for d in (1, -1):
         add("ramp", d, n(ramp_s), {"rate": s.ramp_rate, "v_detect": s.v_detect,
-                                   "f_max": f_max, "guard": RAMP_GUARD},
-            (-RAMP_GUARD * 2, RAMP_GUARD * 2))
+                                   "f_max": f_max, "guard": ramp_guard},
+            (-ramp_guard * 2, ramp_guard * 2))
     v_p = min(s.pulse_speed, 0.5 * v_hi)
+    guard = min(PULSE_GUARD, 0.6 * side)
     for level in (1, 2):
         for d in (1, -1):
             add("pulse", d, n(PULSE_MAX_S + 0.5 + s.rest),
-                {"level": level, "speed": v_p, "guard": PULSE_GUARD, "f_max": f_max},
-                (-PULSE_GUARD * 1.5, PULSE_GUARD * 1.5))
+                {"level": level, "speed": v_p, "guard": guard, "f_max": f_max},
+                (-guard * 1.5, guard * 1.5))
     for v in stribeck_speeds(s, v_hi):
         ta, ts, tm = hold_times(s, v)
         for d in (1, -1):
@@ -305,7 +310,7 @@ def plan_experiments(window: Window, settings: IdentifySettings | None = None,
     for hz in s.presliding_hz:
         add("presliding", 1, n(s.presliding_periods / hz),
             {"hz": hz, "fraction": s.presliding_fraction, "periods": s.presliding_periods},
-            (-RAMP_GUARD, RAMP_GUARD))
+            (-ramp_guard, ramp_guard))
         add("rest", 1, n(0.5), {}, (0.0, 0.0))
     plan = Plan(tuple(segs), dt, w, s, x0)
     problem = plan.fit_problem()
@@ -421,7 +426,8 @@ class IdentificationProgram:
         return {"segment": float(self.index), "v_ref": self.v_ref,
                 "fs_pos": k.breakaway.get(1, float("nan")),
                 "fs_neg": k.breakaway.get(-1, float("nan")),
-                "m_rough": k.mass, "guard": float(k.guard_trips)}
+                "m_rough": k.mass, "guard": float(k.guard_trips),
+                "refused": float(self.refused is not None)}
 
     # ---------------------------------------------------------------- segments
     def _guarded(self, seg: Segment, x: float) -> bool:
