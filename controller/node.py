@@ -190,10 +190,10 @@ class ControllerNode:
     """Receive loop, supervision, the law's cycle, per-cycle record; the drive profile
     does the frames."""
 
-    def __init__(self, bus: can.BusABC, cfg: NodeConfig, drive: Drive | None = None
-                 ) -> None:
+    def __init__(self, bus: can.BusABC, cfg: NodeConfig, drive: Drive | None = None,
+                 law: ControlLaw | None = None) -> None:
         self.bus, self.cfg = bus, cfg
-        self.law = ControlLaw(cfg.spec)
+        self.law = law if law is not None else ControlLaw(cfg.spec)  # law: e.g. identify
         self.period_ns = round(1e9 * cfg.dt)
         self.drive: Drive = drive if drive is not None else OwnDrive(
             bus, self.period_ns, cfg.wall_clock_ticks)

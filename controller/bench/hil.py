@@ -286,6 +286,8 @@ class HilConfig:
     sentinel: bool = False  # real time: stall sentinels attribute misses (root; they cost)
     drive: DriveProfile = "friction-hil"  # the profile both nodes speak
     node_id: int = 5  # cia402: the emulated drive's node id
+    node_command: str = "run"  # the controller node's subcommand ("identify": issue 17)
+    node_args: tuple[str, ...] = ()  # extra options of that subcommand
 
     def __post_init__(self) -> None:
         rate = self.scenario.rate_hz
@@ -359,7 +361,8 @@ def control_args(s: Scenario) -> list[str]:
 def controller_args(cfg: HilConfig) -> list[str]:
     s = cfg.scenario
     lim = cfg.limits
-    args = ["-m", "controller", "run", *control_args(s), "--stale-cycles",
+    args = ["-m", "controller", cfg.node_command, *control_args(s), *cfg.node_args,
+            "--stale-cycles",
             str(cfg.stale_cycles), "--force-limit", repr(lim.force), "--x-min", repr(lim.x_min),
             "--x-max", repr(lim.x_max), "--v-max", repr(lim.v_max), "--idle-exit", "30"]
     if cfg.mode == "lockstep":  # no wall-clock period: stale only after a long silence

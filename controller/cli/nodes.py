@@ -28,7 +28,7 @@ PROG = "python -m controller"
 
 #: Subcommand -> module of this package with add_subparser(sub); imported on use only.
 SUBCOMMANDS = {"run": "run", "log": "log", "hil": "hil", "inject": "inject",
-               "sentinel": "sentinel", "probe": "probe"}
+               "sentinel": "sentinel", "probe": "probe", "identify": "identify_node"}
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:

@@ -12,6 +12,7 @@ controller that would run on a target (the CiA 402 profile and canopen only with
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import sys
 from pathlib import Path
@@ -157,7 +158,9 @@ def _cia402_settings(a: argparse.Namespace) -> Any:
         a.rpdo_timeout_cycles, fault_reset=bool(a.fault_reset), lockstep=a.lockstep)
 
 
-def cmd_run(args: argparse.Namespace) -> int:
+def cmd_run(args: argparse.Namespace, make_law: Any = None) -> int:
+    """The node; `make_law(limits, spec, wire_note) -> (law, ticks)`, if given, replaces the
+    spec's control law and the duration (``python -m controller identify``)."""
     a = merged(args)
     duration = a.duration
     a.duration = duration if duration is not None else 1.0  # validated placeholder
@@ -184,13 +187,17 @@ def cmd_run(args: argparse.Namespace) -> int:
 
             def drive_factory(bus: Any) -> Any:
                 return Cia402Drive(bus, settings, period_ns, scaling, od)
+        law = None
+        if make_law is not None:
+            law, ticks = make_law(limits, spec, scaling if a.drive == "cia402" else None)
+            cfg = dataclasses.replace(cfg, ticks=ticks)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     try:
         bus = bus_from_args(a)
     except TransportError as exc:
         raise CliError(str(exc)) from None
-    node = ControllerNode(bus, cfg, drive_factory(bus) if drive_factory else None)
+    node = ControllerNode(bus, cfg, drive_factory(bus) if drive_factory else None, law)
 
     def rearm() -> None:
         node.rearm_requested = True

@@ -548,3 +548,23 @@ class IdentificationProgram:
         if fs is None or self._guarded(seg, x):
             return 0.0
         return p["fraction"] * fs * math.sin(2 * math.pi * p["hz"] * t)
+
+
+class ExperimentLaw:
+    """The program behind the controller node's law interface (`controller.node`'s
+    ControlLaw: step(tick, x, v) -> (u, xd, vd, xd_nom), reset, telemetry_keys): the node
+    steps it at the drive's tick, with its limits, faults and record as for any law."""
+
+    def __init__(self, plan: Plan) -> None:
+        self.plan = plan
+        self.dt = plan.dt
+        self.controller = IdentificationProgram(plan)
+        self.telemetry_keys = list(self.controller.telemetry())
+
+    def reset(self) -> None:
+        """A re-arm after a fault does not resume an identification: zero force on."""
+        self.controller.refused = "re-armed after a fault: the identification does not resume"
+
+    def step(self, tick: int, x: float, v: float) -> tuple[float, float, float, float]:
+        u = self.controller.step_at(tick, x, v)
+        return u, 0.0, self.controller.v_ref, 0.0
