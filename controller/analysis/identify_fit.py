@@ -33,6 +33,8 @@ MIN_PRESLIDING_INCREMENTS = 5.0
 #: A velocity hold counts as steady when its speed varies by less than this fraction.
 STEADY_FRACTION = 0.2
 MASS_WINDOW = 20  # ticks per window of the mass fit
+#: alpha0 + alpha1 of the curve and the slow ramps' breakaway force agree this well.
+BREAKAWAY_AGREEMENT = 0.15
 
 
 @dataclass(frozen=True)
@@ -353,15 +355,31 @@ def identify(cols: dict[str, np.ndarray], plan: Plan, delay: int, encoder: float
             fits[s] = fit_stribeck(points, s)
         except ValueError as exc:
             problems.append(f"Stribeck curve ({s}): {exc}")
-    if fits:
-        shape = min(fits, key=lambda s: fits[s].rms_residual)
+    best = None
+    if fits:  # the shape with the lower residual
+        best = shape = min(fits, key=lambda s: fits[s].rms_residual)
+        below = [p for p in points if p.steady and p.speed < fits[best].v0.value]
+        if len(below) < 2:
+            problems.append(f"Stribeck curve: {len(below)} steady speed(s) below the fitted "
+                            f"v0 = {fits[best].v0.value * 1e3:.3g} mm/s (2 needed): alpha1 "
+                            "and v0 are not resolved (the velocity loop could not hold the "
+                            "low speeds: raise the rate, or lower identify.v_lo)")
+            shape = None
+        f_static = fits[best].alpha0.value + fits[best].alpha1.value
+        if shape and brk:
+            fs = sum(brk.values()) / len(brk)
+            if abs(f_static - fs) > BREAKAWAY_AGREEMENT * fs:
+                problems.append(f"Stribeck curve: alpha0 + alpha1 = {f_static:.4g} N but the "
+                                f"slow ramps broke away at {fs:.4g} N: the low speeds are not "
+                                "resolved (unsteady holds?); alpha1 and v0 not identified")
+                shape = None
         for d in (1, -1):
             with contextlib.suppress(ValueError):  # too few points in one direction
-                by_dir[d] = fit_stribeck([p for p in points if p.direction == d], shape)
+                by_dir[d] = fit_stribeck([p for p in points if p.direction == d], best)
     mass, mass_rms = None, math.nan
-    if shape:
+    if best:  # at the mass sines' speeds friction is alpha0 + b v, resolved either way
         try:
-            mass, mass_rms = fit_mass(cols, plan, u_app, fits[shape])
+            mass, mass_rms = fit_mass(cols, plan, u_app, fits[best])
         except ValueError as exc:
             problems.append(f"mass: {exc}")
     tones = presliding_tones(cols, plan, u_app)
@@ -374,7 +392,7 @@ def identify(cols: dict[str, np.ndarray], plan: Plan, delay: int, encoder: float
         else:
             problems.append("pre-sliding: skipped (it needs the breakaway force of both "
                             "directions)")
-    elif mass is None or shape is None:
+    elif mass is None or best is None:
         problems.append("pre-sliding: skipped (it needs the mass and the Stribeck fit)")
     else:
         fewest = min(t.increments for t in tones)
@@ -386,7 +404,7 @@ def identify(cols: dict[str, np.ndarray], plan: Plan, delay: int, encoder: float
                             f"{MIN_PRESLIDING_INCREMENTS:g}: sigma0 not identified (the "
                             "compensator keeps its configured sigma0_hat)")
         else:
-            st = fits[shape]
+            st = fits[best]
             sigma0, sigma1, k = fit_presliding(tones, mass.value, st.b.value)
             g0 = st.alpha0.value + st.alpha1.value
             scale = g0 / sigma0.value if sigma0.value > 0 else math.nan
