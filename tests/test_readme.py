@@ -23,7 +23,8 @@ from tests.readme_commands import (
 REPO = Path(__file__).resolve().parents[1]
 #: Commands run on a bus (tests/hil/test_readme_hil.py) and the one that is the suite.
 ON_A_BUS = ("make demo", "friction-hil hil", "python -m plant_emulator",
-            "python -m controller run", "python -m controller probe")
+            "python -m controller run", "python -m controller probe",
+            "python -m controller identify", "friction-hil identify --mode lockstep")
 THE_SUITE = "make test"  # runs this very test: not run again from inside it
 #: The Dask set-up (a scheduler, workers, a study pointed at them): tests/test_readme_dask.py
 ON_A_CLUSTER = ("dask scheduler", "dask worker")

@@ -91,7 +91,7 @@ class IdentifySettings:
     presliding_hz: tuple[float, ...] = (1.0, 2.0, 3.0)
     presliding_fraction: float = 0.3
     presliding_periods: int = 4
-    loop_kv: float = 0.4
+    loop_kv: float = 0.6
     loop_wi: float = 20.0
     rest: float = 0.3
     v_hi: float | None = None  # None: the largest the window and v_max allow

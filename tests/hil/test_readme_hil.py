@@ -122,7 +122,8 @@ def test_the_real_drive_commands_run_against_the_emulated_drive(hil_env, tmp_pat
     """'On a real drive': probe, then run with the axis file, against the emulated CiA 402
     drive on the test bus (--bus-config replaces the file's [bus]; the rate is the
     suite's in the guest). probe moves nothing: the drive stays in SWITCH ON DISABLED."""
-    cmds = [c for c in readme_commands() if "--config docs/axis.toml" in c]
+    cmds = [c for c in readme_commands() if "--config docs/axis.toml" in c
+            and c.split()[3] != "identify"]  # identify: test_the_commissioning_commands_run
     assert [c.split()[3] for c in cmds] == ["probe", "run"]
     with Session(tmp_path, hil_env.transport) as sess:
         sess.spawn("drive", ["-m", "plant_emulator", "--drive", "cia402", "--node-id", "5",
@@ -147,3 +148,37 @@ def test_make_bench_thesis_cia402_runs(hil_env, tmp_path) -> None:  # type: igno
     res = _run(args, REPO)
     assert res.returncode == 0, f"{shlex.join(args)}\n{res.stdout}\n{res.stderr}"
     assert res.stdout.count("lockstep equals the offline CST bench bit for bit: True") == 2
+
+
+#: The commissioning commands shortened: the short plan of tests/hil/test_hil_identify.py.
+SHORT_IDENTIFY = ["--set", "identify.n_speeds=6", "--set", "identify.ramp_rate=4.0",
+                  "--set", "identify.rest=0.2", "--set", "identify.presliding_periods=3"]
+
+
+def test_the_commissioning_commands_run(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """'Commissioning an axis': the node-side identify with the axis file against the
+    emulated CiA 402 drive (the thesis' plant; lockstep and the short plan so that it stays
+    cheap: ~60 s), its dry run, and friction-hil identify through the HIL in lockstep
+    (short plan). Native only: 1 kHz identification is beyond the guest."""
+    cmds = [c for c in readme_commands() if c.startswith("python -m controller identify")]
+    assert [c.split()[-1] for c in cmds] == ["--dry-run", "out/ident"]
+    res = _run(argv(cmds[0].replace("docs/", f"{REPO}/docs/")), tmp_path, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert "the plan fits the window" in res.stdout
+    with Session(tmp_path, hil_env.transport) as sess:
+        sess.spawn("drive", ["-m", "plant_emulator", "--drive", "cia402", "--node-id", "5",
+                             "--mode", "lockstep", "--summary", str(tmp_path / "drive.json")])
+        cmd = cmds[1].replace("docs/", f"{REPO}/docs/")
+        args = [*argv(cmd), "--bus-config", str(sess.config), "--lockstep", "--stale-timeout",
+                "10", *SHORT_IDENTIFY]
+        res = _run(args, tmp_path, timeout=900)
+    assert res.returncode == 0, f"{shlex.join(args)}\n{res.stdout}\n{res.stderr}"
+    out = tmp_path / "out" / "ident"
+    assert (out / "identify.json").exists() and (out / "controller.csv").exists()
+    assert "m       1 kg" in res.stdout  # the emulated drive's default plant: 1 kg
+    hil = [c for c in readme_commands() if c.startswith("friction-hil identify --mode")]
+    assert len(hil) == 1
+    args = [*argv(hil[0]), *SHORT_IDENTIFY, "--transport", hil_env.transport]
+    res = _run(args, tmp_path, timeout=900)
+    assert res.returncode == 0, f"{shlex.join(args)}\n{res.stdout}\n{res.stderr}"
+    assert "m       7 kg" in res.stdout
