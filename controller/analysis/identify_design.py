@@ -1,7 +1,7 @@
 """The loop designed for an identified axis (issue 17): PID gains, the compensator's
 initial estimates, adaptation gains and p.e., from an `Identification`.
 
-- PID (eq. 2.17): the thesis' gains place the closed-loop poles of s^3 + kd s^2 + kp s + ki
+- PID (eq. 2.17, its feed-forward m xd'' with controller.mass = m): the thesis' gains place the closed-loop poles of s^3 + kd s^2 + kp s + ki
   for a unit mass; for mass m the characteristic polynomial is m s^3 + kd s^2 + kp s + ki,
   so kp = 3 m, kd = 6 m, ki = 4 m keep the same poles.
 - Static estimates (eq. 2.18): b_hat, alpha0_hat, alpha1_hat, v0 as fitted; vc and
@@ -84,7 +84,7 @@ def design_for(r: Identification) -> Design:
     plant = identified_plant(r)
     m = plant.m
     params: dict[str, float] = {
-        "kp": THESIS.kp * m, "kd": THESIS.kd * m, "ki": THESIS.ki * m,
+        "kp": THESIS.kp * m, "kd": THESIS.kd * m, "ki": THESIS.ki * m, "mass": m,
         "b_hat": plant.b, "alpha0_hat": plant.alpha0, "alpha1_hat": plant.alpha1,
         "v0": plant.v0, "vc": plant.vc, "gamma": THESIS.gamma * m,
         "sigma0_hat": plant.sigma0, "sigma1_hat": plant.sigma1,

@@ -24,7 +24,7 @@ TABLE_POINTS = 16
 #: Parameters the report compares against the truth, with their units.
 COMPARED = (("m", "kg"), ("alpha0", "N"), ("alpha1", "N"), ("v0", "m/s"), ("b", "N s/m"),
             ("sigma0", "N/m"), ("sigma1", "N s/m"), ("vc", "m/s"))
-PARAM_UNITS = {"kp": "N/m", "kd": "N s/m", "ki": "N/(m s)", "b_hat": "N s/m",
+PARAM_UNITS = {"kp": "N/m", "kd": "N s/m", "ki": "N/(m s)", "mass": "kg", "b_hat": "N s/m",
                "alpha0_hat": "N", "alpha1_hat": "N", "v0": "m/s", "vc": "m/s",
                "sigma0_hat": "N/m", "sigma1_hat": "N s/m", "gamma": None}
 
@@ -95,6 +95,8 @@ def _source(name: str) -> str:
 def _design_source(name: str) -> str:
     if name in ("kp", "kd", "ki"):
         return "thesis gain x identified m (same closed-loop poles)"
+    if name == "mass":
+        return "identified m: the acceleration feed-forward m xd''"
     if name == "gamma":
         return "thesis Gamma = 10 x identified m"
     return "identified"

@@ -128,7 +128,7 @@ def _pe(v: object, where: str) -> object:
 
 #: ControllerParams fields and their units (None: dimensionless, a plain number).
 PARAM_UNITS: dict[str, str | None] = {
-    "kp": "N/m", "kd": "N s/m", "ki": "N/(m s)", "b_hat": "N s/m", "alpha0_hat": "N",
+    "kp": "N/m", "kd": "N s/m", "ki": "N/(m s)", "mass": "kg", "b_hat": "N s/m", "alpha0_hat": "N",
     "alpha1_hat": "N", "v0": "m/s", "vc": "m/s", "detune": None, "force_limit": "N",
     "gamma": None, "gamma_b": None, "gamma_a0": None, "gamma_a1": None, "q1": None,
     "q2": None, "q3": None, "theta0_scale": None, "projection": None, "theta_min": None,

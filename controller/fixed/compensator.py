@@ -159,6 +159,9 @@ class FixedAdaptiveCompensator:
         if not 0 < theta_frac <= FACC.frac_bits or not 0 < vel_frac <= FX.frac_bits:
             raise ValueError("theta_frac must be in 1..40 and vel_frac in 1..21")
         self.params = params or ControllerParams()
+        if self.params.mass != 1.0:
+            raise ValueError("the firmware step has the thesis' unit-mass feed-forward: "
+                             f"controller.mass = {self.params.mass:g} needs arith float")
         self.dt = dt
         self.pe = tuple(pe)
         self.theta_frac = theta_frac

@@ -64,6 +64,9 @@ def pack(spec: LawSpec) -> np.ndarray:
     if reason is not None:
         raise ValueError(reason)
     p = spec.params
+    if p.mass != 1.0:
+        raise ValueError("the batched law has the thesis' unit-mass feed-forward "
+                         f"(controller.mass = {p.mass:g}): run it one by one")
     row = np.zeros(_batched.NPARAMS)
     put = {"law": _LAW_CODE[spec.controller], "dt": spec.dt, "kp": p.kp, "kd": p.kd,
            "ki": p.ki, "force_limit": p.force_limit, "v0": p.v0, "vc": p.vc,

@@ -484,11 +484,12 @@ class IdentificationProgram:
         if "braking" in self.state:
             return self._brake(v, u_p, self.plan.settings.v_detect)
         speed = p["speed"]
-        if "t_a" not in self.state and d * v >= 0.25 * speed:
-            self.state["t_a"] = t
+        if "t_a" not in self.state and (d * v >= 0.25 * speed or t >= 0.2 * PULSE_MAX_S):
+            self.state["t_a"], self.state["v_a"] = t, d * v  # past the breakaway transient
         if self._guarded(seg, x) or d * v >= speed or t >= PULSE_MAX_S:
-            if d * v >= speed and "t_a" in self.state and t > self.state["t_a"]:
-                self.know.accel[(level, d)] = 0.75 * speed / (t - self.state["t_a"])
+            t_a = self.state.get("t_a", t)
+            if t > t_a and d * v > self.state["v_a"]:  # the acceleration after breakaway
+                self.know.accel[(level, d)] = (d * v - self.state["v_a"]) / (t - t_a)
                 self.know.force[level] = (self.know.force.get(level, u_p) + u_p) / 2
             self.state["braking"] = 1.0
             return self._brake(v, u_p, self.plan.settings.v_detect)

@@ -10,7 +10,8 @@ from dataclasses import dataclass, fields
 class ControllerParams:
     """Every knob of the compensators; each controller uses the subset it needs.
 
-    PID gains (eq. 2.17): kp, kd, ki. Nominal friction knowledge (eq. 2.18): b_hat,
+    PID gains (eq. 2.17): kp, kd, ki; mass [kg] multiplies the acceleration feed-forward
+    (the thesis' unit mass: 1; an identified axis: its mass, issue 17). Nominal friction knowledge (eq. 2.18): b_hat,
     alpha0_hat, alpha1_hat, with the Stribeck velocity v0 and saturation width vc.
     detune scales b_hat, alpha0_hat, alpha1_hat by (1 + detune) (chapter 2.3.2: -0.1, +0.5).
     force_limit clamps the command symmetrically [N].
@@ -33,6 +34,7 @@ class ControllerParams:
     kp: float = 3.0
     kd: float = 6.0
     ki: float = 4.0
+    mass: float = 1.0
     b_hat: float = 0.4
     alpha0_hat: float = 1.0
     alpha1_hat: float = 0.5
@@ -73,7 +75,7 @@ class ControllerParams:
         for name in non_negative:
             if getattr(self, name) < 0:
                 raise ValueError(f"controller.{name} must be >= 0, got {getattr(self, name)!r}")
-        positive = ("v0", "vc", "force_limit", "q1", "q2", "q3", "observer_scale",
+        positive = ("mass", "v0", "vc", "force_limit", "q1", "q2", "q3", "observer_scale",
                     "sigma0_hat")
         for name in positive:
             if getattr(self, name) <= 0:

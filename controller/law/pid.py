@@ -1,6 +1,7 @@
 """PID with acceleration feed-forward (thesis eq. 2.17).
 
-    uL = xd'' + kd (xd' - v) + kp (xd - x) + ki integral(xd - x)
+    uL = m xd'' + kd (xd' - v) + kp (xd - x) + ki integral(xd - x)    (m = params.mass, 1 in
+                                                                       the thesis)
 
 Discretised at the fixed period dt; the integral is a backward-rectangle sum that includes
 the current sample (I_k = I_{k-1} + dt e_k), so a step in e acts on the integral at once.
@@ -39,7 +40,7 @@ class PID:
         p = self.params
         ex = ref.xd - x
         self.integral += self.dt * ex
-        u = ref.ad + p.kd * (ref.vd - v) + p.kp * ex + p.ki * self.integral
+        u = p.mass * ref.ad + p.kd * (ref.vd - v) + p.kp * ex + p.ki * self.integral
         self.last_u_linear = u
         return u
 

@@ -8,6 +8,7 @@ covers the same runs in test_hil_cia402 / test_hil_lockstep."""
 
 from __future__ import annotations
 
+import json
 import re
 import shlex
 import subprocess
@@ -168,17 +169,24 @@ def test_the_commissioning_commands_run(hil_env, tmp_path) -> None:  # type: ign
     with Session(tmp_path, hil_env.transport) as sess:
         sess.spawn("drive", ["-m", "plant_emulator", "--drive", "cia402", "--node-id", "5",
                              "--mode", "lockstep", "--summary", str(tmp_path / "drive.json")])
-        cmd = cmds[1].replace("docs/", f"{REPO}/docs/")
+        # the axis file with its heartbeat timeouts widened: under load a 350 ms master
+        # heartbeat was missed at 16 s (EMCY 0x8130: a partial report, exit 1, as documented)
+        axis = tmp_path / "axis.toml"
+        axis.write_text((REPO / "docs" / "axis.toml").read_text().replace(
+            'heartbeat_timeout = "350 ms"', 'heartbeat_timeout = "3000 ms"'))
+        cmd = cmds[1].replace("docs/axis.toml", str(axis))
         args = [*argv(cmd), "--bus-config", str(sess.config), "--lockstep", "--stale-timeout",
                 "10", *SHORT_IDENTIFY]
         res = _run(args, tmp_path, timeout=900)
     assert res.returncode == 0, f"{shlex.join(args)}\n{res.stdout}\n{res.stderr}"
     out = tmp_path / "out" / "ident"
     assert (out / "identify.json").exists() and (out / "controller.csv").exists()
-    assert "m       1 kg" in res.stdout  # the emulated drive's default plant: 1 kg
+    doc = json.loads((out / "identify.json").read_text())
+    assert abs(doc["parameters"]["m"]["value"] - 1.0) < 0.05  # the drive's default plant
     hil = [c for c in readme_commands() if c.startswith("friction-hil identify --mode")]
     assert len(hil) == 1
     args = [*argv(hil[0]), *SHORT_IDENTIFY, "--transport", hil_env.transport]
     res = _run(args, tmp_path, timeout=900)
     assert res.returncode == 0, f"{shlex.join(args)}\n{res.stdout}\n{res.stderr}"
-    assert "m       7 kg" in res.stdout
+    doc = json.loads((tmp_path / "out" / "ident-hil" / "identify.json").read_text())
+    assert abs(doc["parameters"]["m"]["value"] - 7.0) < 0.35

@@ -1,0 +1,99 @@
+"""Issue 17: a Monte-Carlo study of the identification errors over drawn true axes, with
+the same experiment code offline through the wire model of each profile.
+
+    python benchmarks/identify_montecarlo.py [--samples 40] [--seed 1] [--workers 2]
+        [--profiles cia402,friction-hil]
+
+Draws (one numpy Generator seeded by --seed, all samples up front): m lognormal(median
+3 kg, sigma 0.6), alpha0 uniform(0.3, 2) N, alpha1 uniform(0.2, 1.5) N, v0 lognormal
+(median 2 mm/s, 0.4), b uniform(0.2, 5) N s/m, sigma0 lognormal(median 1e5 N/m, 0.4),
+sigma1 = sqrt(sigma0). Force limit 8 N, the default window. Prints the percentiles of
+the relative error of each parameter (p50, p95, max of |error|), how many samples missed
+the issue's tolerance, and the `friction-hil identify` command that reproduces the worst
+sample of each parameter. (Samples run one by one in a process pool: the experiments are
+a Python controller per axis, not a batched law.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+NAMES = ("m", "alpha0", "alpha1", "v0", "b", "sigma0")
+TOLERANCE = {"m": 0.05, "alpha0": 0.05, "b": 0.05, "alpha1": 0.10, "v0": 0.10,
+             "sigma0": 0.30}
+DRAWN = ("m", "alpha0", "alpha1", "v0", "b", "sigma0", "sigma1")
+
+
+def draw(n: int, seed: int) -> list[dict[str, float]]:
+    g = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        s0 = float(1e5 * math.exp(0.4 * g.standard_normal()))
+        out.append({"m": float(3.0 * math.exp(0.6 * g.standard_normal())),
+                    "alpha0": float(g.uniform(0.3, 2.0)), "alpha1": float(g.uniform(0.2, 1.5)),
+                    "v0": float(2e-3 * math.exp(0.4 * g.standard_normal())),
+                    "b": float(g.uniform(0.2, 5.0)), "sigma0": s0, "sigma1": math.sqrt(s0)})
+    return out
+
+
+def command(profile: str, p: dict[str, float]) -> str:
+    sets = " ".join(f"--set plant.{k}={p[k]!r}" for k in DRAWN)
+    return f"friction-hil identify --drive {profile} --force-limit 8 {sets} --out out/mc-worst"
+
+
+def one(job: tuple[str, dict[str, float]]) -> dict[str, float]:
+    from controller.analysis.identify_fit import identify
+    from controller.bench.identify_run import run_identification
+    from controller.law.experiments import Window, plan_experiments
+    from plant_emulator.params import PlantParams
+
+    profile, p = job
+    plant = PlantParams(**p)
+    plan = plan_experiments(Window(force_limit=8.0))
+    trace, _, info = run_identification(plan, plant, profile)
+    r = identify(trace.columns, plan, info.delay, info.encoder)
+    st = r.stribeck
+    got = {"m": r.mass, "alpha0": st and st.alpha0, "alpha1": st and st.alpha1,
+           "v0": st and st.v0, "b": st and st.b, "sigma0": r.sigma0}
+    return {k: (got[k].value / p[k] - 1.0) if got[k] is not None else math.nan for k in NAMES}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--samples", type=int, default=40)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--profiles", default="cia402,friction-hil")
+    a = ap.parse_args()
+    samples = draw(a.samples, a.seed)
+    for profile in a.profiles.split(","):
+        with ProcessPoolExecutor(a.workers) as pool:
+            errs = list(pool.map(one, [(profile, p) for p in samples]))
+        print(f"{profile}: {a.samples} samples, seed {a.seed}; |relative error| in %")
+        print("| parameter | p50 | p95 | max | missed tolerance | not identified |")
+        print("|---|---|---|---|---|---|")
+        worst = {}
+        for k in NAMES:
+            e = np.array([abs(x[k]) for x in errs])
+            ok = np.isfinite(e)
+            if not ok.any():
+                print(f"| {k} | - | - | - | - | {int((~ok).sum())} |")
+                continue
+            missed = int(np.sum(e[ok] > TOLERANCE[k]))
+            i = int(np.nanargmax(e))
+            worst[k] = (e[i], i)
+            print(f"| {k} | {100 * np.percentile(e[ok], 50):.3g} | "
+                  f"{100 * np.percentile(e[ok], 95):.3g} | {100 * e[ok].max():.3g} | "
+                  f"{missed} (tolerance {100 * TOLERANCE[k]:g} %) | {int((~ok).sum())} |")
+        for k, (e, i) in worst.items():
+            print(f"worst {k} ({100 * e:.3g} %), sample {i}: {command(profile, samples[i])}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
