@@ -1,7 +1,8 @@
 """The loop designed for an identified axis (issue 17): PID gains, the compensator's
 initial estimates, adaptation gains and p.e., from an `Identification`.
 
-- PID (eq. 2.17, its feed-forward m xd'' with controller.mass = m): the thesis' gains place the closed-loop poles of s^3 + kd s^2 + kp s + ki
+- PID (eq. 2.17, feed-forward m xd'' with controller.mass = m): the thesis' gains place
+  the closed-loop poles of s^3 + kd s^2 + kp s + ki
   for a unit mass; for mass m the characteristic polynomial is m s^3 + kd s^2 + kp s + ki,
   so kp = 3 m, kd = 6 m, ki = 4 m keep the same poles.
 - Static estimates (eq. 2.18): b_hat, alpha0_hat, alpha1_hat, v0 as fitted; vc and
