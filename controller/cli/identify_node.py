@@ -95,7 +95,11 @@ def cmd_identify_node(args: argparse.Namespace) -> int:
         seen["scaling"], seen["plan"] = scaling, p
         print(f"identify: {len(p.segments)} moves, {p.duration:.1f} s; the node's limits "
               "latch as in run", file=sys.stderr)
-        return ExperimentLaw(p), p.ticks
+        def progress(i: int, seg: Any) -> None:
+            print(f"identify: move {i + 1}/{len(p.segments)}: {seg.describe(p.dt)}",
+                  file=sys.stderr, flush=True)
+
+        return ExperimentLaw(p, progress), p.ticks
 
     code = cmd_run(args, make_law)
     if args.out is None or "plan" not in seen:

@@ -24,6 +24,7 @@ it runs in the controller node.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 
 from controller.law.base import RefSample
@@ -371,9 +372,11 @@ class IdentificationProgram:
 
     name = "identify"
 
-    def __init__(self, plan: Plan) -> None:
+    def __init__(self, plan: Plan,
+                 on_segment: Callable[[int, Segment], None] | None = None) -> None:
         self.plan = plan
         self.dt = plan.dt
+        self.on_segment = on_segment  # progress: called as each segment starts
         self.reset()
 
     def reset(self) -> None:
@@ -407,6 +410,8 @@ class IdentificationProgram:
             self.state = {}
             if segs[self.index].kind == "stribeck" and math.isnan(self.know.mass):
                 self.know.mass = self.know.rough_mass()
+            if self.on_segment is not None:
+                self.on_segment(self.index, segs[self.index])
         if self.index < 0 or tick >= self.plan.ticks:
             self.last_u = 0.0
             return 0.0
@@ -556,10 +561,11 @@ class ExperimentLaw:
     ControlLaw: step(tick, x, v) -> (u, xd, vd, xd_nom), reset, telemetry_keys): the node
     steps it at the drive's tick, with its limits, faults and record as for any law."""
 
-    def __init__(self, plan: Plan) -> None:
+    def __init__(self, plan: Plan,
+                 on_segment: Callable[[int, Segment], None] | None = None) -> None:
         self.plan = plan
         self.dt = plan.dt
-        self.controller = IdentificationProgram(plan)
+        self.controller = IdentificationProgram(plan, on_segment)
         self.telemetry_keys = list(self.controller.telemetry())
 
     def reset(self) -> None:
