@@ -50,22 +50,26 @@ LOCKSTEP_HEARTBEATS = ('[safety]\ndrive_heartbeat_timeout = "3000 ms"\n'
 
 
 def hil_config(plan: Plan, plant: PlantParams, profile: str, mode: str,
-               transport: str = "auto", config: Path | None = None) -> HilConfig:
+               transport: str = "auto", config: Path | None = None,
+               inject: tuple[str, ...] = ()) -> HilConfig:
     w = plan.window
     scenario = Scenario("step", "pid", duration=plan.duration, rate_hz=1.0 / plan.dt,
                         plant=plant, overrides=plant_overrides(plant))
     return HilConfig(scenario, mode=mode, transport=transport,  # type: ignore[arg-type]
                      limits=Limits(w.force_limit, w.x_min, w.x_max, w.v_max),
                      drive=profile, plot=False, log_frames=False,  # type: ignore[arg-type]
+                     inject=inject, inject_count=3,
                      node_command="identify", node_args=(
                          *identify_items(plan),
                          *(("--config", str(config)) if config is not None else ())))
 
 
 def run_identify_hil(plan: Plan, plant: PlantParams, profile: str, mode: str, out: Path,
-                     transport: str = "auto", x_start: float | None = None
+                     transport: str = "auto", x_start: float | None = None,
+                     inject: tuple[str, ...] = ()
                      ) -> tuple[dict[str, np.ndarray], int, float, str | None]:
-    """(record columns, command delay [ticks], encoder [m], fault or None)."""
+    """(record columns, command delay [ticks], encoder [m], fault or None); `inject`:
+    fault classes of `controller.bench.fault_injector` sent during the run (tests)."""
     if x_start is not None and x_start != 0.0:
         raise IdentifyHilError("--x-start is for offline runs (the emulated drive starts "
                                "at x = 0)")
@@ -78,7 +82,7 @@ def run_identify_hil(plan: Plan, plant: PlantParams, profile: str, mode: str, ou
         config = out / "hil" / "lockstep_heartbeats.toml"
         config.write_text(LOCKSTEP_HEARTBEATS)
     try:
-        cfg = hil_config(plan, plant, profile, mode, transport, config)
+        cfg = hil_config(plan, plant, profile, mode, transport, config, inject)
         result = run_hil(cfg, out / "hil", notice=lambda m: None)
     except (HilError, ValueError) as exc:
         raise IdentifyHilError(str(exc)) from None

@@ -6,6 +6,8 @@ same experiments through that profile's wire model. A short plan (6 speeds, fast
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from hil_helpers import REPORT
@@ -44,3 +46,24 @@ def test_identify_in_lockstep_recovers_the_axis(hil_env, tmp_path, profile: str)
     REPORT.append(f"identify lockstep {profile}: {plan.ticks} ticks, bit-exact with the "
                   "offline wire bench; errors " + ", ".join(
                       f"{k} {100 * v:+.2f} %" for k, v in errors.items()))
+
+
+def test_a_drive_fault_mid_experiment_keeps_the_data_and_exits_1(hil_env, tmp_path) -> None:
+    """RPDOs of the wrong length make the emulated CiA 402 drive fault (EMCY, fault
+    reaction): the master latches as in run, the record up to the fault is kept, fitted as
+    far as it goes and reported as partial; exit code 1. About 15 s."""
+    from controller.cli.identify import finish
+
+    plan = plan_experiments(Window(force_limit=4.0), SHORT, dt=1e-3)
+    cols, delay, encoder, fault = run_identify_hil(plan, ISSUE, "cia402", "lockstep",
+                                                   tmp_path, hil_env.transport,
+                                                   inject=("rpdo-dlc",))
+    assert fault is not None and "PEER_FAULT" in fault
+    assert 0 < len(cols["t"]) < plan.ticks
+    code = finish(plan, cols, delay, encoder, tmp_path / "report", "test", ISSUE, fault)
+    assert code == 1
+    doc = json.loads((tmp_path / "report" / "identify.json").read_text())
+    assert doc["status"] == "partial"
+    assert doc["problems"][0].startswith("fault: PEER_FAULT")
+    assert any("the record stops at" in p for p in doc["problems"])
+    assert (tmp_path / "report" / "record.csv").stat().st_size > 100
