@@ -1,5 +1,5 @@
 """friction-hil identify offline (issue 17): the report, the dry run and every refusal.
-About 6 offline identifications of ~60 s simulated each: ~40 s on 2 cores."""
+Five short offline identifications (~33 s simulated each): ~20 s of CPU, 70 s under load."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ from controller.cli.main import main
 
 ISSUE = ["--set", "plant.m=2.5", "--set", "plant.alpha0=0.6", "--set", "plant.alpha1=0.9",
          "--set", "plant.v0=3e-3", "--set", "plant.b=1.2"]
-SHORT = ["--set", "identify.n_speeds=10"]
+SHORT = ["--set", "identify.n_speeds=8", "--set", "identify.ramp_rate=4", "--set",
+         "identify.rest=0.2"]
 REPO = Path(__file__).resolve().parents[3]
 
 
