@@ -3,7 +3,7 @@ emulated drive of each profile, at 1 kHz, beside the offline run of the same pla
 baseline, measured in the same run).
 
     python benchmarks/bench_identify.py [--transport auto] [--profiles cia402,friction-hil]
-        [--full]
+        [--modes lockstep,realtime] [--full]
 
 Prints, per profile and mode, the wall time, the ratio to real time and the errors of the
 identified parameters against the true ones (the issue's axis: m = 2.5 kg, alpha0 = 0.6 N,
@@ -44,6 +44,7 @@ def main() -> int:
     ap.add_argument("--transport", default="auto")
     ap.add_argument("--profiles", default="cia402,friction-hil")
     ap.add_argument("--full", action="store_true")
+    ap.add_argument("--modes", default="lockstep,realtime")
     a = ap.parse_args()
     plan = plan_experiments(Window(force_limit=4.0), None if a.full else SHORT, dt=1e-3)
     print(f"plan: {len(plan.segments)} moves, {plan.duration:.1f} s at 1 kHz")
@@ -54,7 +55,7 @@ def main() -> int:
         r = identify(trace.columns, plan, info.delay, info.encoder)
         print(f"{profile:12s} offline   wall {wall:6.1f} s ({plan.duration / wall:5.1f}x real "
               f"time)  {errors(r)}")
-        for mode in ("lockstep", "realtime"):
+        for mode in a.modes.split(","):
             with tempfile.TemporaryDirectory() as tmp:
                 t0 = time.perf_counter()
                 cols, delay, enc, fault = run_identify_hil(plan, ISSUE, profile, mode,

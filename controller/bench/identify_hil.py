@@ -59,6 +59,7 @@ def hil_config(plan: Plan, plant: PlantParams, profile: str, mode: str,
                      limits=Limits(w.force_limit, w.x_min, w.x_max, w.v_max),
                      drive=profile, plot=False, log_frames=False,  # type: ignore[arg-type]
                      inject=inject, inject_count=3,
+                     stale_cycles=50 if mode == "realtime" else 10,  # as make demo
                      node_command="identify", node_args=(
                          *identify_items(plan),
                          *(("--config", str(config)) if config is not None else ())))
