@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from controller.analysis.identify_fit import identify
-from controller.bench.identify_hil import run_identify_hil
+from controller.bench.identify_hil import IdentifyHilError, run_identify_hil
 from controller.bench.identify_run import run_identification
 from controller.law.experiments import IdentifySettings, Window, plan_experiments
 from plant_emulator.params import PlantParams
@@ -58,8 +58,12 @@ def main() -> int:
         for mode in a.modes.split(","):
             with tempfile.TemporaryDirectory() as tmp:
                 t0 = time.perf_counter()
-                cols, delay, enc, fault = run_identify_hil(plan, ISSUE, profile, mode,
-                                                           Path(tmp), a.transport)
+                try:
+                    cols, delay, enc, fault = run_identify_hil(plan, ISSUE, profile, mode,
+                                                               Path(tmp), a.transport)
+                except IdentifyHilError as exc:
+                    print(f"{profile:12s} {mode:9s} could not run: {exc}")
+                    continue
                 wall = time.perf_counter() - t0
                 r = identify(cols, plan, delay, enc)
                 late = ""

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.bench.hil import HilConfig, HilError, run_hil
+from controller.bench.hil import HilConfig, HilError, HilStartError, read_record, run_hil
 from controller.bench.identify_run import OWN_POSITION_LSB
 from controller.bench.scenario import Scenario
 from controller.law.experiments import Plan
@@ -84,15 +84,23 @@ def run_identify_hil(plan: Plan, plant: PlantParams, profile: str, mode: str, ou
         config.write_text(LOCKSTEP_HEARTBEATS)
     try:
         cfg = hil_config(plan, plant, profile, mode, transport, config, inject)
-        result = run_hil(cfg, out / "hil", notice=lambda m: None)
-    except (HilError, ValueError) as exc:
+    except ValueError as exc:
         raise IdentifyHilError(str(exc)) from None
-    cols = dict(result.trace.columns)
     if profile == "cia402":
         encoder = cfg.scaling.metres_per_increment
         delay = 1
     else:
         encoder, delay = OWN_POSITION_LSB, 0
+    try:
+        result = run_hil(cfg, out / "hil", notice=lambda m: None)
+    except HilStartError as exc:  # nothing moved
+        raise IdentifyHilError(str(exc)) from None
+    except HilError as exc:  # it ran: the controller's record so far is the data
+        record = out / "hil" / "controller.csv"
+        if not record.exists():
+            raise IdentifyHilError(str(exc)) from None
+        return read_record(record), delay, encoder, f"the HIL run failed: {exc}"
+    cols = dict(result.trace.columns)
     fault = None
     if result.summary.faulted:
         f = result.summary.faults
