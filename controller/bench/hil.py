@@ -319,6 +319,8 @@ class HilConfig:
     lockstep_timeout: float = LOCKSTEP_WINDOW_S  # lockstep: every node's wall-clock window
     drive: DriveProfile = "friction-hil"  # the profile both nodes speak
     node_id: int = 5  # cia402: the emulated drive's node id
+    node_command: str = "run"  # the controller node's subcommand ("identify": issue 17)
+    node_args: tuple[str, ...] = ()  # extra options of that subcommand
 
     def __post_init__(self) -> None:
         rate = self.scenario.rate_hz
@@ -404,7 +406,8 @@ def controller_args(cfg: HilConfig, startup_s: float | None = None) -> list[str]
     s = cfg.scenario
     lim = cfg.limits
     idle = idle_exit_s(cfg, cfg.startup_timeout if startup_s is None else startup_s)
-    args = ["-m", "controller", "run", *control_args(s), "--stale-cycles",
+    args = ["-m", "controller", cfg.node_command, *control_args(s), *cfg.node_args,
+            "--stale-cycles",
             str(cfg.stale_cycles), "--force-limit", repr(lim.force), "--x-min", repr(lim.x_min),
             "--x-max", repr(lim.x_max), "--v-max", repr(lim.v_max), "--idle-exit", repr(idle)]
     if cfg.mode == "lockstep":  # no wall-clock period: windows only for a peer that is gone
