@@ -42,16 +42,8 @@ def identify_items(plan: Plan) -> list[str]:
     return args
 
 
-#: Lockstep: the heartbeats stay wall-clock timed while the loop waits for every answer;
-#: on a loaded host a 350 ms heartbeat gap ended a minute-long run (EMCY 0x8130), so the
-#: lockstep run gives both 3 s (an axis file with [safety] only; the flags win over it).
-LOCKSTEP_HEARTBEATS = ('[safety]\ndrive_heartbeat_timeout = "3000 ms"\n'
-                       'master_heartbeat_timeout = "3000 ms"\n')
-
-
 def hil_config(plan: Plan, plant: PlantParams, profile: str, mode: str,
-               transport: str = "auto", config: Path | None = None,
-               inject: tuple[str, ...] = ()) -> HilConfig:
+               transport: str = "auto", inject: tuple[str, ...] = ()) -> HilConfig:
     w = plan.window
     scenario = Scenario("step", "pid", duration=plan.duration, rate_hz=1.0 / plan.dt,
                         plant=plant, overrides=plant_overrides(plant))
@@ -60,9 +52,7 @@ def hil_config(plan: Plan, plant: PlantParams, profile: str, mode: str,
                      drive=profile, plot=False, log_frames=False,  # type: ignore[arg-type]
                      inject=inject, inject_count=3,
                      stale_cycles=50 if mode == "realtime" else 10,  # as make demo
-                     node_command="identify", node_args=(
-                         *identify_items(plan),
-                         *(("--config", str(config)) if config is not None else ())))
+                     node_command="identify", node_args=tuple(identify_items(plan)))
 
 
 def run_identify_hil(plan: Plan, plant: PlantParams, profile: str, mode: str, out: Path,
@@ -77,13 +67,8 @@ def run_identify_hil(plan: Plan, plant: PlantParams, profile: str, mode: str, ou
     if plan.x_start != 0.0:
         raise IdentifyHilError("the HIL's emulated drive starts at x = 0: centre the "
                                "window on 0 (x_min = -x_max)")
-    config = None
-    if mode == "lockstep" and profile == "cia402":
-        (out / "hil").mkdir(parents=True, exist_ok=True)
-        config = out / "hil" / "lockstep_heartbeats.toml"
-        config.write_text(LOCKSTEP_HEARTBEATS)
-    try:
-        cfg = hil_config(plan, plant, profile, mode, transport, config, inject)
+    try:  # lockstep: every wall-clock window is the harness' lockstep timeout
+        cfg = hil_config(plan, plant, profile, mode, transport, inject)
     except ValueError as exc:
         raise IdentifyHilError(str(exc)) from None
     if profile == "cia402":
