@@ -335,9 +335,10 @@ def distribution_figure(study: Study) -> Figure:
                 x = float(np.percentile(v, p))
                 for ax in (hist, cdf):
                     ax.axvline(x, color="tab:red", linestyle=style, label=f"p{p} {x:.7g}")
-        hist.set_xlabel(label)
+        # left, so the axis' offset text (e.g. 1e-5+5.3526, right) never overlaps it
+        hist.set_xlabel(label, loc="left")
         hist.set_ylabel("samples")
-        cdf.set_xlabel(label)
+        cdf.set_xlabel(label, loc="left")
         cdf.set_ylabel("share of samples <= x")
         cdf.set_ylim(0.0, 1.0)
         for ax in (hist, cdf):

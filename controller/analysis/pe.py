@@ -328,6 +328,43 @@ class Section46Report:
         return self.margins.condition_i and self.eps0_required_lipschitz < self.eps0_max_possible
 
 
+def why_infeasible(r: Section46Report, v0: float) -> list[str]:
+    """One line per condition of the section 4.6 procedure that fails, with its numbers
+    and what would satisfy it (empty when feasible and step 1 leaves a width)."""
+    m, b = r.margins, r.bounds
+    v_max = math.sqrt(max(0.0, r.eps0_max_possible ** 2 - 2.0))  # max_pe_level inverted
+    lines = []
+    if not m.condition_i:
+        lines.append(
+            f"condition (i) fails: lambda'_Q = lambda_Qmin - 2 lambda_Pmax b_max d_max = "
+            f"{m.lambda_q_prime:.4g} < 0; it needs lambda_Qmin / lambda_Pmax > 2 d_max = "
+            f"{r.ratio_needed:.4g} /s, the best Q reaches {r.best_ratio:.4g} /s (at most "
+            f"2 alpha(A) = {2 * r.alpha_a:.4g} /s with these gains). No p.e. changes this: "
+            f"it needs gains whose closed loop decays faster than d_max = {b.d_max:.4g} /s "
+            f"(alpha(A) now {r.alpha_a:.4g} /s), or a plant with a smaller Lipschitz bound "
+            "d_max = sigma0 sigma1 eps_max / alpha0")
+    if not r.eps0_required_lipschitz < r.eps0_max_possible:
+        need = r.eps0_required_bounded_only
+        v_need = math.sqrt(max(0.0, need * need - 2.0))
+        lines.append(
+            f"condition (ii) fails: eps0 > gamma' v'_max = {r.eps0_required_lipschitz:.4g}"
+            + (" (gamma' infinite while (i) fails)" if not m.condition_i else "")
+            + f"; even without the Lipschitz part eps0 > {need:.4g}, and no regressor w "
+            f"reaches more than sqrt(v_max^2 + 2) = {r.eps0_max_possible:.4g} at v_max = "
+            f"{v_max:.4g} m/s: {need:.4g} needs v_max >= {v_need:.4g} m/s (a p.e. tone of "
+            f"amplitude A at f Hz adds 2 pi f A)")
+    if not r.delta0_max > 0.0:
+        lines.append(
+            f"step 1 fails: delta0 < f_pmin / vdot_max = {r.delta0_max:.4g} s, as f_pmin = "
+            f"exp(-(v_max / v0)^2) = {r.fpmin:.3g} at v_max = {v_max / v0:.0f} v0; it needs "
+            f"v_max within a few v0 (5 v0 = {5 * v0:.3g} m/s: f_pmin = {math.exp(-25):.2g})"
+            + (", against the v_max (ii) needs" if lines else ""))
+    if lines and not m.condition_i:
+        lines.append("no p.e. amplitude or frequency satisfies the procedure here; measure "
+                     "the p.e. level of a run instead (friction-hil pe TRACE.csv)")
+    return lines
+
+
 def section_4_6_report(design: LyapunovDesign, alpha0: float, alpha1: float, sigma0: float,
                        sigma1: float, v0: float, vc: float, v_d_max: float, v_max: float,
                        vdot_max: float, z0: float = 0.0,

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.analysis.pe import gram_levels, section_4_6_report
+from controller.analysis.pe import gram_levels, section_4_6_report, why_infeasible
 from controller.law.lyapunov import design
 from controller.law.params import ControllerParams
 from controller.law.reference import PersistentExcitation, Reference, Tone, task
@@ -68,7 +68,8 @@ def design_report(task_name: str, tones: tuple[Tone, ...], params: ControllerPar
                            params.v0, params.vc, v_d_max=vd_max, v_max=vd_max,
                            vdot_max=ad_max, progress=progress)
     out: dict[str, object] = {"task": task_name, "vd_max": vd_max, "ad_max": ad_max,
-                              "feasible": r.feasible}
+                              "feasible": r.feasible,
+                              "why_infeasible": why_infeasible(r, params.v0)}
     for f in dataclasses.fields(r):
         value = getattr(r, f.name)
         if dataclasses.is_dataclass(value):

@@ -84,9 +84,11 @@ def trace_figure(trace: Trace, truth: PlantParams | None = None,
         for ax in axes:
             for k, _what in hil.faults:
                 ax.axvline(k * trace.dt, color="tab:red", lw=1.0, alpha=0.8)
-        for k, what in hil.faults:
-            axes[0].annotate(what, (k * trace.dt, 1.0), xycoords=("data", "axes fraction"),
-                             fontsize="x-small", color="tab:red", rotation=90, va="top")
+        span = (len(t) + 1) * trace.dt
+        for at, what in fault_labels(hil.faults, trace.dt, span):
+            axes[0].annotate(what, (at, 1.0), xycoords=("data", "axes fraction"),
+                             fontsize="x-small", color="tab:red", rotation=90, va="top",
+                             ha="right")
         if len(hil.late_ticks):
             ax_e.plot(np.asarray(hil.late_ticks) * trace.dt,
                       np.full(len(hil.late_ticks), ax_e.get_ylim()[0]), "|", color="tab:red",
@@ -98,6 +100,20 @@ def trace_figure(trace: Trace, truth: PlantParams | None = None,
         ax.grid(True, alpha=0.3)
     ax_u.set_xlim(t[0], t[-1] + trace.dt)
     return fig
+
+
+def fault_labels(faults: tuple[tuple[int, str], ...], dt: float, span: float,
+                 min_gap: float = 0.03) -> list[tuple[float, str]]:
+    """The faults' labels as (time, text): faults closer than `min_gap` of the time `span`
+    share one label, one line each (rotated, the lines stand side by side, not on top)."""
+    labels: list[tuple[float, list[str]]] = []
+    for k, what in sorted(faults):
+        at = k * dt
+        if labels and at - labels[-1][0] < min_gap * span:
+            labels[-1][1].append(f"{what} (tick {k})")
+        else:
+            labels.append((at, [f"{what} (tick {k})"]))
+    return [(at, "\n".join(lines)) for at, lines in labels]
 
 
 @dataclass(frozen=True)

@@ -181,21 +181,22 @@ class Session:
 
     def __init__(self, out: Path, transport: TransportKind = "auto", channel: str = "vcan0",
                  log_frames: bool = True, startup_timeout: float = 120.0,
-                 logger_grace: float = LOGGER_GRACE_S) -> None:
+                 logger_grace: float = LOGGER_GRACE_S, setup: BusSetup | None = None) -> None:
         self.out = Path(out)
         self.transport, self.channel = transport, channel
         self.log_frames = log_frames
         self.startup_timeout = startup_timeout
         self.logger_grace = logger_grace
         self.children: list[Child] = []
-        self.setup: BusSetup | None = None
+        self.setup: BusSetup | None = setup  # None: selected on entry
         self.config: Path = self.out / "bus.conf"
         self.logger: Child | None = None
         self.logger_rc: int | None = None  # the frame logger's exit code, once stopped
 
     def __enter__(self) -> Session:
         self.out.mkdir(parents=True, exist_ok=True)
-        self.setup = select_transport(self.transport, self.channel)
+        if self.setup is None:
+            self.setup = select_transport(self.transport, self.channel)
         write_bus_config(self.config, self.setup.settings)
         try:
             if self.log_frames:
@@ -553,16 +554,18 @@ def run_hil(cfg: HilConfig, out: str | Path, notice: Callable[[str], object] = p
 
     A run that fails (a node dies, the timeout, SIGTERM / SIGINT) stops every node, leaves
     their finished files and a summary.json that says it failed and why, and raises
-    `HilError`."""
+    `HilError`. A run that cannot start for want of a bus (`TransportError`) leaves an
+    earlier run's files in `out` as they were."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    bus = select_transport(cfg.transport, cfg.channel)  # before an earlier run is cleared
     removed = clear_run_files(out)
     if removed:
         notice(f"friction-hil hil: removed {len(removed)} files of an earlier run in {out}")
     start = time.perf_counter()
     try:
         with stopped_by_signals():
-            setup, plan, codes = _run_nodes(cfg, out, notice, progress)
+            setup, plan, codes = _run_nodes(cfg, out, notice, progress, bus)
         wall = time.perf_counter() - start
         return collect(cfg, out, setup, wall, plan, codes)
     except HilError as exc:
@@ -572,10 +575,10 @@ def run_hil(cfg: HilConfig, out: str | Path, notice: Callable[[str], object] = p
 
 
 def _run_nodes(cfg: HilConfig, out: Path, notice: Callable[[str], object],
-               progress: Callable[[float], None] | None
+               progress: Callable[[float], None] | None, bus: BusSetup | None = None
                ) -> tuple[BusSetup, tuple[list[int], str], dict[str, int]]:
     n_cpu = os.cpu_count() or 1
-    with Session(out, cfg.transport, cfg.channel, cfg.log_frames) as sess:
+    with Session(out, cfg.transport, cfg.channel, cfg.log_frames, setup=bus) as sess:
         assert sess.setup is not None
         if sess.setup.notice:
             notice(f"friction-hil hil: {sess.setup.notice}")

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 
-from controller.analysis.outputs import scenario_title
-from controller.analysis.plots import plot_hil_trace
+import numpy as np
+
+from controller.bench.closed_loop import Trace
 from controller.bench.hil import LOG_FILE, HilConfig, HilError, HilStartError, run_hil
 from controller.bench.summary import FaultsInfo, HilSummary
 from controller.bus.transport import TransportError
@@ -44,7 +46,8 @@ def add_hil_arguments(p: argparse.ArgumentParser) -> None:
                                         "in a private network namespace")
     g.add_argument("--channel", default="vcan0", help="SocketCAN channel (default vcan0)")
     g.add_argument("--out", default="out/hil", metavar="DIR",
-                   help="output folder (an earlier run's files in it are removed first)")
+                   help="output folder (an earlier run's files in it are removed once the "
+                        "bus is up)")
     g.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     g.add_argument("--stale-cycles", type=int, default=10, metavar="CYCLES",
                    help="controller: latch a fault after this many periods without valid "
@@ -101,16 +104,47 @@ def config_from_args(args: argparse.Namespace) -> HilConfig:
         raise CliError(str(exc)) from None
 
 
-def format_hil(m: HilSummary) -> str:
+def format_hil(m: HilSummary, upto_fault: tuple[float, float] | None = None) -> str:
+    """The run's figures; after a fault, the tick it faulted at, the cycles controlled and
+    `upto_fault` (max |e|, rms e [m] before the fault) in place of the second half's."""
     t = m.turnaround_us
     e = m.metrics
-    return (f"HIL {m.hil.mode} on {m.hil.bus}: {m.n_steps} cycles at {m.run.rate_hz:g} Hz, "
-            f"{m.deadline_misses} deadline misses{_attribution_text(m)}\n"
+    head = f"HIL {m.hil.mode} on {m.hil.bus}: "
+    k = first_fault_tick(m.faults)
+    if not m.faulted:
+        head += f"{m.n_steps} cycles at {m.run.rate_hz:g} Hz"
+        errors = (f"second half: max |e| {100 * e.max_abs_error_m:.3f} cm, "
+                  f"rms {100 * e.rms_error_m:.3f} cm\n")
+    elif k is None:
+        codes = ", ".join(f"{name} {rc}" for name, rc in m.exit_codes.items())
+        head += (f"FAULTED ({codes or 'no fault event'}), {m.n_steps} drive ticks at "
+                 f"{m.run.rate_hz:g} Hz")
+        errors = "no tracking figures: the run faulted\n"
+    else:
+        head += (f"FAULTED at tick {k} (t = {k / m.run.rate_hz:.3f} s): {k} of {m.n_steps} "
+                 f"cycles controlled at {m.run.rate_hz:g} Hz")
+        errors = ("" if upto_fault is None else
+                  f"up to the fault (0 to {k / m.run.rate_hz:.3f} s): max |e| "
+                  f"{100 * upto_fault[0]:.3f} cm, rms {100 * upto_fault[1]:.3f} cm\n")
+    return (head + f", {m.deadline_misses} deadline misses{_attribution_text(m)}\n"
             f"turnaround us p50 {t.p50:.0f} p99 {t.p99:.0f} p99.9 {t.p99_9:.0f} "
-            f"max {t.max:.0f}\n"
-            f"second half: max |e| {100 * e.max_abs_error_m:.3f} cm, "
-            f"rms {100 * e.rms_error_m:.3f} cm\n"
-            + format_faults(m.faults))
+            f"max {t.max:.0f}\n" + errors + format_faults(m.faults))
+
+
+def first_fault_tick(faults: FaultsInfo) -> int | None:
+    """The first tick either node latched a fault at (None: no fault event)."""
+    ticks = [ev.tick for ev in faults.controller]
+    if faults.drive is not None:
+        ticks.append(faults.drive.tick)
+    return min(ticks) if ticks else None
+
+
+def errors_before(trace: Trace, k: int) -> tuple[float, float] | None:
+    """(max |e|, rms e) [m] of the error to the nominal trajectory over ticks 0..k-1."""
+    if k < 1:
+        return None
+    e = trace["xd_nom"][:k] - trace["x"][:k]
+    return float(np.max(np.abs(e))), math.sqrt(float(np.mean(e * e)))
 
 
 def _attribution_text(m: HilSummary) -> str:
@@ -146,14 +180,20 @@ def cmd_hil(args: argparse.Namespace) -> int:
         return EXIT_FAULTED
     if bar is not None:
         bar(1.0)
+    k = first_fault_tick(result.summary.faults) if result.summary.faulted else None
     if cfg.plot:
-        title = scenario_title(result.summary.run) + f" (HIL {cfg.mode})"
+        from controller.analysis.outputs import scenario_title
+        from controller.analysis.plots import plot_hil_trace
+
+        title = scenario_title(result.summary.run) + f" (HIL {cfg.mode}" + (
+            f", faulted at {k / cfg.scenario.rate_hz:.3f} s)" if k is not None else ")")
         plot_hil_trace(result.trace, result.out / "trace.png", title, result.drive,
                        result.summary)
     if args.json:
         print(json_text(result.summary, indent=None))
     else:
-        print(format_hil(result.summary))
+        print(format_hil(result.summary,
+                         errors_before(result.trace, k) if k is not None else None))
         print(f"wrote {result.out}/: {LOG_FILE}, timing.csv, trace.csv, summary.json"
               + (", trace.png" if cfg.plot else ""))
     return EXIT_FAULTED if result.summary.faulted else EXIT_OK

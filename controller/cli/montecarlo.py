@@ -65,8 +65,8 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     for name, _, scale in PLOTTED:
         if name in pct:
             p = pct[name]
-            unit = " cm" if scale == 100.0 else ""
-            print(f"{name + unit:<17} " + " ".join(f"{scale * p[k]:12.7g}" for k in
+            shown = f"{name.removesuffix('_m')} [cm]" if scale == 100.0 else name
+            print(f"{shown:<17} " + " ".join(f"{scale * p[k]:12.7g}" for k in
                                                    ("p5", "p50", "p95", "p100")))
     failed = study.samples - len(study.values("rms_error_m"))
     if failed:

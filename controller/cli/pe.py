@@ -47,6 +47,8 @@ def cmd_pe(args: argparse.Namespace) -> int:
         assert isinstance(r, dict)
         print(f"section 4.6 design procedure, task {r['task']}: "
               f"{'feasible' if r['feasible'] else 'INFEASIBLE'}")
+        for line in r["why_infeasible"]:  # type: ignore[attr-defined]
+            print(f"  - {line}")
         for key in ("ratio_needed", "best_ratio", "eps0_required_lipschitz",
                     "eps0_required_bounded_only", "eps0_max_possible", "fpmin", "delta0_max"):
             print(f"  {key:<28} {r[key]:.4g}")
@@ -58,7 +60,13 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                        description="Smallest eigenvalue of the windowed integral of w w^T "
                                    "over sliding windows of a trace, normalised by the "
                                    "window, and whether it reaches eps0; optionally the "
-                                   "section 4.6 design procedure for a baseline task.")
+                                   "section 4.6 design procedure for a baseline task (when "
+                                   "infeasible, each failing condition with its numbers "
+                                   "and what would satisfy it).",
+                       epilog="exit codes: 0 evaluated, whatever the verdict (feasible or "
+                              "not, exciting or not: the verdict is the output, and --json "
+                              "has 'feasible', 'why_infeasible', 'sufficiently_exciting'); "
+                              "2 could not run (bad input)")
     p.add_argument("trace", nargs="?", help="trace.csv from simulate / hil")
     p.add_argument("--window", type=float, default=1.0, metavar="S", help="delta0 [s]")
     p.add_argument("--eps0", type=float, default=1e-4,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -13,14 +14,30 @@ from controller.cli.cluster_args import (
     check_cluster_arguments,
     cluster_from_args,
 )
+from controller.cli.errors import CliError
 from controller.cli.progress import add_progress_argument, progress_for
 from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
+
+
+def check_sweep_arguments(args: argparse.Namespace) -> None:
+    """The grid sets the controller, its gamma and the p.e.: refuse flags it would ignore."""
+    if args.controller != "adaptive":
+        raise CliError(f"--controller {args.controller}: the sweep runs the adaptive "
+                       "compensator over its gain gamma; leave --controller out")
+    if args.pe:
+        raise CliError(f"--pe {args.pe[0]}: the sweep's p.e. is one tone per grid point, "
+                       "--pe-amplitude A1,A2,... at --pe-hz F; use those")
+    gamma_set = [o for o in args.overrides if o.split("=")[0].strip() == "controller.gamma"]
+    if gamma_set:
+        raise CliError(f"--set {gamma_set[0]}: the sweep's gains are --gamma G1,G2,...")
+    if not (math.isfinite(args.pe_hz) and args.pe_hz > 0):
+        raise CliError(f"--pe-hz must be a finite number > 0 Hz, got {args.pe_hz!r}")
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from controller.analysis.sweep import run_sweep, write_sweep
 
-    args.controller = "adaptive"
+    check_sweep_arguments(args)
     scenario = scenario_from_args(args)
     check_cluster_arguments(args)
     check_out_dir(args.out, ("sweep.csv", "sweep.png"))
@@ -61,6 +78,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                                    "cluster); writes sweep.csv and a "
                                    "heat map sweep.png of tracking error and estimate drift.")
     add_scenario_arguments(p)
+    p.set_defaults(controller="adaptive")  # the only one the sweep runs (others refused)
     p.add_argument("--gamma", type=float_list, default=[1.0, 10.0, 100.0],
                    help="comma-separated adaptation gains (default 1,10,100)")
     p.add_argument("--pe-amplitude", type=float_list, default=[0.0, 0.005, 0.01, 0.02],

@@ -26,11 +26,26 @@ from typing import Any
 FloatFormat = Callable[[float], str]
 
 
+def _umask() -> int:
+    """The process' umask: from /proc (Linux), else by setting it and putting it back."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
     """Write `text` to `path` through a temporary file in the same folder and a rename."""
     target = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     try:
+        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600: as open() would, 0644 here
         with os.fdopen(fd, "w", newline="") as fh:
             fh.write(text)
             fh.flush()

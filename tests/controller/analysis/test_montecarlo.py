@@ -123,3 +123,20 @@ def test_a_diverged_sample_is_a_failed_row_not_a_failed_study() -> None:
     assert all(r["controller.kp"] == 1e307 for r in bad)
     assert len(study.summary()["failed"]) == len(bad)
     assert len(study.values("rms_error_m")) == 6 - len(bad)
+
+
+def test_distributions_axis_offset_does_not_cover_the_label() -> None:
+    """Issue 16: a tight spread's offset text (1e-5+5.3526) sat on the `[cm]` label."""
+    from controller.analysis.montecarlo import distribution_figure
+
+    base = Scenario("step", "pid", 0.5)
+    study = run_study(base, [parse_vary("controller.kp=uniform:3:3.0001")], 12, 1, workers=1)
+    fig = distribution_figure(study)
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    ax = fig.axes[0]
+    offset = ax.xaxis.get_offset_text()
+    assert offset.get_text()  # the spread is tight enough to need an offset
+    a = offset.get_window_extent(renderer)
+    b = ax.xaxis.label.get_window_extent(renderer)
+    assert not (a.x0 < b.x1 and b.x0 < a.x1 and a.y0 < b.y1 and b.y0 < a.y1)

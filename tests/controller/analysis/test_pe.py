@@ -23,6 +23,7 @@ from controller.analysis.pe import (
     pe_verdict,
     regressor_array,
     section_4_6_report,
+    why_infeasible,
 )
 from controller.law.lyapunov import design
 from controller.law.regressor import regressor
@@ -132,3 +133,11 @@ def test_section_4_6_report_baseline_is_infeasible() -> None:
     assert r.ratio_needed > 1e3 * r.best_ratio
     assert r.eps0_required_bounded_only > 10 * r.eps0_max_possible
     assert r.eps0_max_possible == pytest.approx(max_pe_level(0.146))
+    # issue 16: INFEASIBLE said nothing; each failing condition is named with its numbers
+    why = why_infeasible(r, 1e-3)
+    assert why[0].startswith("condition (i) fails") and f"{r.ratio_needed:.4g}" in why[0]
+    assert "No p.e. changes this" in why[0]
+    assert why[1].startswith("condition (ii) fails") and \
+        f"{r.eps0_required_bounded_only:.4g}" in why[1] and "0.146 m/s" in why[1]
+    assert why[2].startswith("step 1 fails") and "146 v0" in why[2]
+    assert why[3].startswith("no p.e. amplitude or frequency")

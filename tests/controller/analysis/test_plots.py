@@ -67,3 +67,22 @@ def test_sweep_shows_both_errors_and_defines_drift(tmp_path) -> None:  # type: i
     assert any("estimate drift" in s for s in titles)
     assert any(DRIFT_DEFINITION in text.get_text() for text in fig.texts)
     assert "theta_hat(T) - theta_hat(T/2)" in DRIFT_DEFINITION
+
+
+def _overlaps(a, b) -> bool:  # type: ignore[no-untyped-def]
+    return a.x0 < b.x1 and b.x0 < a.x1 and a.y0 < b.y1 and b.y0 < a.y1
+
+
+def test_fault_labels_close_together_do_not_overlap() -> None:
+    """Issue 16: both nodes' faults a tick apart printed on top of each other."""
+    marks = HilMarks(faults=((200, "controller FEEDBACK_STALE"),
+                             (203, "drive SAFE_STOP command timeout")))
+    fig = trace_figure(_trace(), hil=marks)
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    fig.canvas.draw()
+    texts = [t for t in fig.axes[0].texts if "controller" in t.get_text()
+             or "drive" in t.get_text()]
+    shown = " ".join(t.get_text() for t in texts)
+    assert "FEEDBACK_STALE (tick 200)" in shown and "SAFE_STOP" in shown
+    boxes = [t.get_window_extent(renderer) for t in texts]
+    assert all(not _overlaps(a, b) for i, a in enumerate(boxes) for b in boxes[i + 1:])

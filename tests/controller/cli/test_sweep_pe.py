@@ -24,6 +24,25 @@ def test_sweep_writes_table_and_heatmap(tmp_path: Path) -> None:
     assert (out / "sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.parametrize(("flags", "named"), [
+    (["--controller", "pid"], "--controller pid"),
+    (["--pe", "0.02@5"], "--pe 0.02@5"),
+    (["--set", "controller.gamma=5"], "--set controller.gamma=5"),
+    (["--pe-hz", "0"], "--pe-hz"),
+])
+def test_sweep_refuses_the_flags_its_grid_would_ignore(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], flags: list[str], named: str
+) -> None:
+    """Issue 16: `--controller pid` ran the adaptive compensator, `--pe 0.02@5` was
+    dropped while sweep.csv said pe_hz 2.0; now each is one line, exit 2, nothing run."""
+    out = tmp_path / "sw"
+    assert main(["sweep", "--task", "sine", "--duration", "1", "--gamma", "1",
+                 "--pe-amplitude", "0", *flags, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert named in err and len(err.strip().splitlines()) == 1
+    assert not (out / "sweep.csv").exists()
+
+
 def test_sweep_rejects_bad_list(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["sweep", "--task", "sine", "--duration", "1", "--gamma", "1,x",
                  "--out", str(tmp_path / "x")]) == 2
@@ -51,6 +70,9 @@ def test_pe_design_is_reported_infeasible(capsys: pytest.CaptureFixture[str]) ->
     r = json.loads(capsys.readouterr().out)["section_4_6"]
     assert r["feasible"] is False
     assert r["eps0_required_bounded_only"] > r["eps0_max_possible"]
+    # issue 16: say which conditions fail and what would satisfy them
+    assert [w.split(" fails")[0] for w in r["why_infeasible"][:3]] == [
+        "condition (i)", "condition (ii)", "step 1"]
 
 
 def test_pe_design_of_the_ramp_without_pe(capsys: pytest.CaptureFixture[str]) -> None:
@@ -58,6 +80,7 @@ def test_pe_design_of_the_ramp_without_pe(capsys: pytest.CaptureFixture[str]) ->
     assert main(["pe", "--design", "ramp"]) == 0
     out = capsys.readouterr().out
     assert "INFEASIBLE" in out and "delta0_max" in out and "inf" in out
+    assert "  - condition (i) fails" in out and "step 1 fails" not in out
 
 
 def test_pe_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

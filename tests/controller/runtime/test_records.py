@@ -138,3 +138,21 @@ def test_record_stream_writes_at_least_every_second_and_completes_on_close(
     back = read_float_columns(path)
     assert back["tick"] == [float(k) for k in range(500)]
     assert back["x"] == [k * 0.5 for k in range(500)]
+
+
+@pytest.mark.parametrize("mask", [0o022, 0o027])
+def test_files_get_the_mode_open_would_give_them(tmp_path: Path, mask: int) -> None:
+    """Issue 16: summary.json, trace.csv, timing.csv were 0600 (mkstemp's mode), every
+    other output 0644; now 0666 less the umask, as open() makes them."""
+    old = os.umask(mask)
+    try:
+        paths = [write_json(tmp_path / "s.json", {"a": 1}),
+                 write_csv(tmp_path / "t.csv", ["x"], [[1.0]]),
+                 atomic_write_text(tmp_path / "r.txt", "x")]
+        with open(tmp_path / "plain.txt", "w"):
+            pass
+    finally:
+        os.umask(old)
+    plain = (tmp_path / "plain.txt").stat().st_mode & 0o777
+    assert plain == 0o666 & ~mask
+    assert [p.stat().st_mode & 0o777 for p in paths] == [plain] * 3
