@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import tempfile
 from pathlib import Path
 
@@ -33,6 +34,8 @@ def add_control_arguments(p: argparse.ArgumentParser, set_scopes: str = "control
                        f" (default {duration:g})" if duration is not None else ""))
     p.add_argument("--rate", type=float, default=1000.0, metavar="HZ",
                    help="control rate [Hz] (default: 1000)")
+    if hasattr(p, "_negative_number_matcher"):  # --pe -0.01@2: a value, not an option
+        p._negative_number_matcher = re.compile(r"^-\d+$|^-\d*\.?\d+(?:[eE][-+]?\d+)?(?:@|$)")
     p.add_argument("--pe", action="append", default=[], metavar="AMP@HZ[@PHASE]",
                    help="p.e. tone added to the reference, amplitude [m] @ frequency [Hz] "
                         "[@ phase rad], e.g. 0.01@2; repeatable")

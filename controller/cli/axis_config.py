@@ -12,6 +12,7 @@ and dimensionless gains are plain numbers. Each key maps to a command-line optio
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 import tomllib
@@ -22,19 +23,32 @@ from typing import Any
 
 from controller.cli.errors import CliError
 
-#: Units by dimension: name -> factor to SI.
+_LENGTH = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "nm": 1e-9, "cm": 1e-2}
+_TIME = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6}
+_FORCE = {"N": 1.0, "mN": 1e-3, "kN": 1e3}
+
+
+def _compound(pattern: str, scale: Callable[..., float], *tables: dict[str, float]
+              ) -> dict[str, float]:
+    """Every spelling of a compound unit from its parts' units, the SI one first:
+    _compound("{}/{}", div, _FORCE, _LENGTH) -> {"N/m": 1, "N/mm": 1e3, ...}."""
+    return {pattern.format(*names): scale(*(t[n] for t, n in zip(tables, names, strict=True)))
+            for names in itertools.product(*tables)}
+
+
+#: Units by dimension: name -> factor to SI (every unit of the dimension's parts).
 UNITS: dict[str, dict[str, float]] = {
-    "m": {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "nm": 1e-9, "cm": 1e-2},
-    "m/s": {"m/s": 1.0, "mm/s": 1e-3, "um/s": 1e-6, "µm/s": 1e-6},
-    "s": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6},
+    "m": _LENGTH,
+    "m/s": _compound("{}/{}", lambda x, t: x / t, _LENGTH, _TIME),
+    "s": _TIME,
     "Hz": {"Hz": 1.0, "kHz": 1e3},
-    "N": {"N": 1.0, "mN": 1e-3, "kN": 1e3},
+    "N": _FORCE,
     "mN m": {"mN m": 1.0, "N m": 1e3, "mNm": 1.0, "Nm": 1e3},
     "N/(N m)": {"N/(N m)": 1.0, "1/m": 1.0, "N/Nm": 1.0},
     "bit/s": {"bit/s": 1.0, "kbit/s": 1e3, "Mbit/s": 1e6},
-    "N/m": {"N/m": 1.0},
-    "N s/m": {"N s/m": 1.0},
-    "N/(m s)": {"N/(m s)": 1.0},
+    "N/m": _compound("{}/{}", lambda f, x: f / x, _FORCE, _LENGTH),
+    "N s/m": _compound("{} {}/{}", lambda f, t, x: f * t / x, _FORCE, _TIME, _LENGTH),
+    "N/(m s)": _compound("{}/({} {})", lambda f, x, t: f / (x * t), _FORCE, _LENGTH, _TIME),
 }
 _QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.+?)\s*$")
 
@@ -192,10 +206,23 @@ def load_axis_config(path: str | Path) -> dict[str, Any]:
                 raise CliError(f"{path}: {_unknown(section, key, KEYS[section])}")
             spec = KEYS[section][key]
             values[spec.dest] = spec.read(raw, where)
+            _check_choice(section, key, values[spec.dest], where)
     if "eds" in values:
         eds = Path(values["eds"])
         values["eds"] = str(eds if eds.is_absolute() else path.parent / eds)
     return values
+
+
+def _check_choice(section: str, key: str, value: object, where: str) -> None:
+    """[controller] task / compensator: one of the known names, the file named if not."""
+    if section != "controller" or key not in ("task", "compensator"):
+        return
+    from controller.law.reference import TASKS
+    from controller.law.registry import CONTROLLERS
+
+    known = TASKS if key == "task" else CONTROLLERS
+    if value not in known:
+        raise CliError(f"{where} = {value!r}: unknown {key}; known: {', '.join(known)}")
 
 
 def _params(body: object, where: str) -> list[str]:

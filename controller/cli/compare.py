@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import math
 
-from controller.analysis.compare import pe_text, run_compare
 from controller.cli.args import check_out_dir
 from controller.cli.errors import CliError
 from controller.cli.progress import add_progress_argument, progress_for
@@ -16,6 +15,8 @@ from controller.runtime.records import json_text
 
 def format_compare(s: dict[str, object]) -> str:
     """Human-readable report of a run_compare summary."""
+    from controller.analysis.compare import pe_text
+
     tr, sh = s["tracking"], s["shadow"]
     assert isinstance(tr, dict) and isinstance(sh, dict)
     fd = sh["force_diff"]
@@ -79,6 +80,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    from controller.analysis.compare import run_compare  # scipy.signal: on use only
+
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise CliError(f"--duration must be a finite number > 0, got {args.duration!r}")
     if not (math.isfinite(args.rate) and args.rate > 0):

@@ -1,37 +1,55 @@
 """The ``friction-hil`` command line.
 
 Each subcommand is one module of this package with ``add_subparser(subparsers)``, which
-adds its parser and sets ``func`` to a ``cmd_<name>(args) -> int`` handler; list the
-module in COMMANDS. Handlers raise `CliError` for bad input: `main` prints it as one line
-on stderr, exit code 2.
+adds its parser and sets ``func`` to a ``cmd_<name>(args) -> int`` handler; list it in
+COMMANDS with its one-line help. Only the module of the subcommand given is imported
+(``friction-hil --help`` imports none: it lists COMMANDS), so a command loads only what
+it needs. Handlers raise `CliError` for bad input: `main` prints it as one line on
+stderr, exit code 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 
-from controller.cli import compare, hil, montecarlo, pe, reproduce, simulate, sweep
 from controller.cli.errors import EXIT_CODES_HELP, EXIT_USAGE, PROG, CliError, version
 
-#: Subcommand modules, in help order.
-COMMANDS = (simulate, compare, reproduce, sweep, montecarlo, pe, hil)
+#: Subcommand -> its one-line help (the module's add_parser help; a test keeps them
+#: equal), in help order; module controller.cli.<name>, imported on use only.
+COMMANDS = {
+    "simulate": "offline closed loop: controller + plant emulator",
+    "compare": "float reference vs fixed-point (or C) step",
+    "reproduce": "run the thesis' results table, write report.md",
+    "sweep": "adaptive compensator over gamma x p.e. amplitude",
+    "montecarlo": "Monte-Carlo study over drawn parameters",
+    "pe": "p.e. level of a run (definition 3.3.1), section 4.6",
+    "hil": "HIL run: plant emulator and controller as CAN nodes",
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser: every subcommand's (`only` None), or that one's in full and the others
+    listed only (their modules are not imported)."""
     parser = argparse.ArgumentParser(
         prog=PROG, description="Adaptive friction compensation (Misovec 1997) and CAN HIL.",
         epilog=EXIT_CODES_HELP)
     parser.add_argument("--version", action="version", version=version())
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in COMMANDS:
-        module.add_subparser(sub)
+    for name, help_text in COMMANDS.items():
+        if only is None or name == only:
+            importlib.import_module(f"controller.cli.{name}").add_subparser(sub)
+        else:
+            sub.add_parser(name, help=help_text)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``friction-hil`` console script; returns the exit code."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    first = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(first if first in COMMANDS else "")
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse usage errors (2) and --help (0)

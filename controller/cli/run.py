@@ -21,7 +21,8 @@ from controller.bus.options import add_bus_arguments, bus_from_args
 from controller.bus.transport import TransportError
 from controller.cli.args import add_control_arguments, control_from_args
 from controller.cli.axis_config import load_axis_config
-from controller.cli.errors import EXIT_CODES_HELP, EXIT_USAGE, PROG, CliError
+from controller.cli.errors import EXIT_CODES_HELP, EXIT_USAGE, CliError
+from controller.cli.nodes import PROG  # python -m controller, not friction-hil
 from controller.drives.base import DriveError
 from controller.node import ControllerNode, Limits, NodeConfig, parse_overrun
 from controller.runtime.process import run_node

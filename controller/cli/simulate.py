@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
-from controller.analysis.outputs import OUTPUT_FILES, write_outputs
-from controller.bench.scenario import run_scenario
-from controller.bench.summary import RunSummary
 from controller.cli.args import check_out_dir
 from controller.cli.errors import CliError
 from controller.cli.progress import add_progress_argument, progress_for
 from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
 from controller.runtime.records import json_text
+
+if TYPE_CHECKING:
+    from controller.bench.summary import RunSummary
 
 
 def format_summary(s: RunSummary) -> str:
@@ -30,6 +31,9 @@ def format_summary(s: RunSummary) -> str:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    from controller.analysis.outputs import OUTPUT_FILES, write_outputs  # matplotlib
+    from controller.bench.scenario import run_scenario
+
     scenario = scenario_from_args(args)
     check_out_dir(args.out, OUTPUT_FILES)
     bar = progress_for(args, f"{scenario.task}/{scenario.controller} ")
