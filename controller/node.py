@@ -253,8 +253,8 @@ class ControllerNode:
         self.mode = frames.Mode.FAULT
         tick = self.tick if self.tick is not None else -1
         self.fault_events.append(FaultEvent(tick, flag.name or "", reason, now_ns()))
-        log.error("controller: LATCHED FAULT %s at tick %d: %s; commanding zero force "
-                  "until re-armed (SIGUSR1)", flag.name, tick, reason)
+        log.error("controller: LATCHED FAULT %s at tick %d: %s; %s", flag.name, tick, reason,
+                  self.drive.rearm_hint)
         self.drive.on_fault(self, tick, send)
 
     def rearm(self) -> None:

@@ -104,9 +104,11 @@ def config_from_args(args: argparse.Namespace) -> HilConfig:
         raise CliError(str(exc)) from None
 
 
-def format_hil(m: HilSummary, upto_fault: tuple[float, float] | None = None) -> str:
-    """The run's figures; after a fault, the tick it faulted at, the cycles controlled and
-    `upto_fault` (max |e|, rms e [m] before the fault) in place of the second half's."""
+def format_hil(m: HilSummary, upto_fault: tuple[float, float] | None = None,
+               planned: int | None = None) -> str:
+    """The run's figures; after a fault, the tick it faulted at, the cycles controlled (of
+    the `planned` ones) and `upto_fault` (max |e|, rms e [m] before the fault) in place of
+    the second half's."""
     t = m.turnaround_us
     e = m.metrics
     head = f"HIL {m.hil.mode} on {m.hil.bus}: "
@@ -121,8 +123,8 @@ def format_hil(m: HilSummary, upto_fault: tuple[float, float] | None = None) -> 
                  f"{m.run.rate_hz:g} Hz")
         errors = "no tracking figures: the run faulted\n"
     else:
-        head += (f"FAULTED at tick {k} (t = {k / m.run.rate_hz:.3f} s): {k} of {m.n_steps} "
-                 f"cycles controlled at {m.run.rate_hz:g} Hz")
+        head += (f"FAULTED at tick {k} (t = {k / m.run.rate_hz:.3f} s): {k} of "
+                 f"{planned or m.n_steps} cycles controlled at {m.run.rate_hz:g} Hz")
         errors = ("" if upto_fault is None else
                   f"up to the fault (0 to {k / m.run.rate_hz:.3f} s): max |e| "
                   f"{100 * upto_fault[0]:.3f} cm, rms {100 * upto_fault[1]:.3f} cm\n")
@@ -193,7 +195,8 @@ def cmd_hil(args: argparse.Namespace) -> int:
         print(json_text(result.summary, indent=None))
     else:
         print(format_hil(result.summary,
-                         errors_before(result.trace, k) if k is not None else None))
+                         errors_before(result.trace, k) if k is not None else None,
+                         cfg.scenario.n_steps))
         print(f"wrote {result.out}/: {LOG_FILE}, timing.csv, trace.csv, summary.json"
               + (", trace.png" if cfg.plot else ""))
     return EXIT_FAULTED if result.summary.faulted else EXIT_OK

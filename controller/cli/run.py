@@ -197,7 +197,20 @@ def cmd_run(args: argparse.Namespace) -> int:
         node.rearm_requested = True
 
     try:
-        return run_node(node, bus, rearm, a.ready, a.log, a.summary, a.cpu, a.rt_priority)
+        rc = run_node(node, bus, rearm, a.ready, a.log, a.summary, a.cpu, a.rt_priority)
     except DriveError as exc:
         print(f"{PROG} run: error: the drive could not be brought up: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    print(closing_line(node, period_ns, rc), file=sys.stderr)
+    return rc
+
+
+def closing_line(node: ControllerNode, period_ns: int, rc: int) -> str:
+    """The run in one line: cycles, answers later than a period, faults, exit code."""
+    s = node.summary()
+    i = node.columns.index("turnaround_ns")
+    late = sum(1 for row in node.rows if row[i] > period_ns)
+    faults = "; ".join(f"{ev.fault} at tick {ev.tick}" for ev in s.fault_events)
+    return (f"{PROG} run: {s.cycles} cycles at {s.rate_hz:g} Hz, {late} answered later than "
+            f"a period (deadline misses), {s.behind} behind; "
+            f"{'faults: ' + faults if faults else 'no faults'}; exit {rc}")

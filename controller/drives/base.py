@@ -67,6 +67,7 @@ class Drive(Protocol):
     wire: WireRange
     feedback_name: str  # what the feedback is called in messages ("FEEDBACK", "TPDO1+2")
     session_over: bool  # the profile ended the session (e.g. CiA 402 after a fault)
+    rearm_hint: str  # what follows a latched fault, for its log line
 
     @property
     def stats(self) -> RxStats: ...

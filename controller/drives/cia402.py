@@ -77,6 +77,8 @@ class Cia402Drive:
 
     profile = PROFILE
     feedback_name = "TPDO1+2 feedback"
+    rearm_hint = ("zero torque and disable operation; the session ends (a new run, with "
+                  "--fault-reset, re-arms it)")
 
     def __init__(self, bus: can.BusABC, settings: Cia402Settings, period_ns: int,
                  scaling: AxisScaling, od: Any = None) -> None:
@@ -303,6 +305,8 @@ class Cia402Drive:
         self._stats.rejected[reason] = self._stats.rejected.get(reason, 0) + 1
         if self._stats.rejected[reason] <= 20:
             log.warning("controller: rejected %s [%s]", detail, reason)
+            if self._stats.rejected[reason] == 20:
+                log.warning("controller: further %s messages suppressed (counted)", reason)
 
     def _on_sync(self, counter: int | None, msg: can.Message) -> None:
         self._stats.accepted += 1

@@ -53,6 +53,7 @@ class OwnDrive:
     profile = PROFILE
     wire = WIRE
     feedback_name = "FEEDBACK"
+    rearm_hint = "commanding zero force until re-armed (SIGUSR1)"
     session_over = False  # the drive runs by itself: the session ends with the node
 
     def __init__(self, bus: can.BusABC, period_ns: int, wall_clock_ticks: bool = True
@@ -246,9 +247,9 @@ class OwnDrive:
 
     def _on_drive_status(self, frame: frames.Status) -> None:
         if frame.mode != self.drive_mode:
-            log.info("controller: drive reports mode %s faults %s at tick %d",
+            log.info("controller: drive reports mode %s faults %s at its 8-bit frame tick %d",
                      frame.mode.name, frame.faults, frame.tick)
             self.drive_mode = frame.mode
         if frame.mode in (frames.Mode.SAFE_STOP, frames.Mode.FAULT):
             self.peer_fault = (f"the drive reports {frame.mode.name} (faults {frame.faults}) "
-                               f"at its tick {frame.tick}")
+                               f"at the drive's 8-bit frame tick {frame.tick}")
