@@ -223,6 +223,7 @@ class ControllerNode:
         self.behind = 0
         self.rows: deque[tuple[object, ...]] = deque(maxlen=ROWS_KEPT)
         self.cycles = 0  # rows produced (the record has them all)
+        self.late = 0  # answers later than a period (real time)
         self.turnaround = LatencyAccumulator()
         self.compute = LatencyAccumulator()
         self.rx_queue = LatencyAccumulator()
@@ -277,8 +278,8 @@ class ControllerNode:
         self.mode = frames.Mode.FAULT
         tick = self.tick if self.tick is not None else -1
         self.fault_events.append(FaultEvent(tick, flag.name or "", reason, now_ns()))
-        log.error("controller: LATCHED FAULT %s at tick %d: %s; commanding zero force "
-                  "until re-armed (SIGUSR1)", flag.name, tick, reason)
+        log.error("controller: LATCHED FAULT %s at tick %d: %s; %s", flag.name, tick, reason,
+                  self.drive.rearm_hint)
         self.drive.on_fault(self, tick, send)
 
     def rearm(self) -> None:
@@ -449,6 +450,7 @@ class ControllerNode:
         tx_ns = now_ns()
         if wall_clock and tx_ns - rx_ns > self.period_ns:
             self.flags |= frames.Fault.DEADLINE_MISS
+            self.late += 1
         tele = self.law.controller.telemetry() if not self.latched else {}
         row = (tick, tick * self.cfg.dt, fb.x, fb.v, xd, vd, xd_nom,
                u, u_sent, int(self.mode), self.latched.value | self.flags.value,

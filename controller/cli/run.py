@@ -22,7 +22,8 @@ from controller.bus.options import add_bus_arguments, bus_from_args
 from controller.bus.transport import TransportError
 from controller.cli.args import add_control_arguments, control_from_args
 from controller.cli.axis_config import load_axis_config
-from controller.cli.errors import EXIT_CODES_HELP, EXIT_USAGE, PROG, CliError
+from controller.cli.errors import EXIT_CODES_HELP, EXIT_USAGE, CliError
+from controller.cli.nodes import PROG  # python -m controller, not friction-hil
 from controller.drives.base import DriveError
 from controller.node import ControllerNode, Limits, NodeConfig, parse_overrun
 from controller.runtime.process import run_node
@@ -215,9 +216,20 @@ def cmd_run(args: argparse.Namespace, make_law: Any = None) -> int:
         node.rearm_requested = True
 
     try:
-        return run_node(node, bus, rearm, a.ready, a.log, a.summary, a.cpu, a.rt_priority)
+        rc = run_node(node, bus, rearm, a.ready, a.log, a.summary, a.cpu, a.rt_priority)
     except DriveError as exc:
         print(f"{PROG} run: error: the drive could not be brought up: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except OutputError as exc:
         raise CliError(str(exc)) from None
+    print(closing_line(node, rc), file=sys.stderr)
+    return rc
+
+
+def closing_line(node: ControllerNode, rc: int) -> str:
+    """The run in one line: cycles, answers later than a period, faults, exit code."""
+    s = node.summary()
+    faults = "; ".join(f"{ev.fault} at tick {ev.tick}" for ev in s.fault_events)
+    return (f"{PROG} run: {s.cycles} cycles at {s.rate_hz:g} Hz, {node.late} answered later than "
+            f"a period (deadline misses), {s.behind} behind; "
+            f"{'faults: ' + faults if faults else 'no faults'}; exit {rc}")
