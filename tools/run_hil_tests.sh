@@ -7,7 +7,7 @@
 #     kernel's timestamps, lockstep on raw sockets, the broadcast manager's SYNC, the
 #     README's demo and node commands; each file says why its marked tests must run there)
 #     inside the QEMU guest of tools/vcan_vm.py, which boots with vcan0 up. The guest runs
-#     Python about 16-30x slower (TCG) and its vCPUs stall when the host is busy; it
+#     Python about 16-30x slower (TCG) and its vCPU stalls when the host is busy; it
 #     measures its pace against the host's (tests/hil/pace.py) and runs its real-time tests
 #     at 25 Hz, or lower on a slower guest, saying so (tests/hil/conftest.py).
 # Before the guest boots, the project and the virtualenv are byte-compiled here (the
@@ -15,7 +15,9 @@
 # the guest's nodes fork from a preloaded server (controller/bench/launcher.py).
 # Extra arguments go to pytest.
 # Environment: PY (python, default .venv/bin/python), HIL_GUEST_TIMEOUT (s, default 1500),
-# HIL_GUEST_SMP (guest vCPUs, default 2: TCG runs one host thread per vCPU), HIL_GUEST_NICE
+# HIL_GUEST_SMP (guest vCPUs, default 1: with two, a host preemption of one vCPU stalls a
+# node but not the stall sentinel on the other, and counts as the loop's miss: 23 and 47
+# loop misses of 1000 at 25 Hz were measured with two on a loaded host), HIL_GUEST_NICE
 # (QEMU's niceness, default -10 as root: unrelated host load does not stall the vCPUs the
 # guest's real-time tests run on, as a HIL machine is not shared with a compile job).
 set -euo pipefail
@@ -42,13 +44,16 @@ roots = ["controller", "plant_emulator", "tests", "tools", sysconfig.get_paths()
 ok = all(compileall.compile_dir(r, quiet=2, workers=0) for r in roots if pathlib.Path(r).is_dir())
 sys.exit(0 if ok else 1)
 EOF
-pace=$("$PY" tests/hil/pace.py)
+# at QEMU's niceness, so a loaded host does not make the guest look fast beside it
+nice_pace=()
+[[ $(id -u) = 0 ]] && nice_pace=(nice -n "${HIL_GUEST_NICE:--10}")
+pace=$("${nice_pace[@]}" "$PY" tests/hil/pace.py)
 echo "run_hil_tests: byte-compiled in $((SECONDS - t0)) s; host pace ${pace} s" >&2
 env_args=(-e "FRICTION_HIL_HOST_PACE_S=$pace")
 [[ -n ${FRICTION_HIL_RATE:-} ]] && env_args+=(-e "FRICTION_HIL_RATE=$FRICTION_HIL_RATE")
 [[ -n ${FRICTION_HIL_RT_PRIORITY:-} ]] && env_args+=(-e "FRICTION_HIL_RT_PRIORITY=$FRICTION_HIL_RT_PRIORITY")
 # only the files that hold vcan tests: the guest need not import (under TCG) the others
 mapfile -t files < <(grep -l "pytest.mark.vcan" tests/hil/test_*.py)
-exec "$PY" tools/vcan_vm.py --timeout "$timeout" --smp "${HIL_GUEST_SMP:-2}" \
+exec "$PY" tools/vcan_vm.py --timeout "$timeout" --smp "${HIL_GUEST_SMP:-1}" \
     --nice "${HIL_GUEST_NICE:--10}" "${env_args[@]}" -- \
     "$PY" -m pytest "${files[@]}" -m vcan -p no:cacheprovider "$@"

@@ -37,7 +37,9 @@ from controller.bus.transport import BusSetup, TransportError, select_transport
 
 IN_GUEST = Path("/run/vcan-vm").is_dir()
 GUEST_RATE_HZ = 25.0
-GUEST_SLOWDOWN_REF = 30.0  # the slowest guest measured to hold GUEST_RATE_HZ (16-30x)
+#: The slowest guest (by `pace`) measured to hold GUEST_RATE_HZ: 4-6x here (a pure-Python
+#: loop; process start-up and system calls are 16-30x slower under TCG).
+GUEST_SLOWDOWN_REF = 8.0
 #: Rates a slower guest steps down to (their periods are whole milliseconds: CiA 402's
 #: interpolation period and the heartbeats stay exact).
 GUEST_RATES_HZ = (25.0, 20.0, 12.5, 10.0, 8.0, 5.0)

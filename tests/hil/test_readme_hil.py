@@ -127,8 +127,11 @@ def test_the_real_drive_commands_run_against_the_emulated_drive(hil_env, tmp_pat
             and c.split()[3] != "identify"]  # identify: test_the_commissioning_commands_run
     assert [c.split()[3] for c in cmds] == ["probe", "run"]
     with Session(tmp_path, hil_env.transport) as sess:
+        # the drive idles while each command starts (half a minute and more in the guest)
+        idle = ["--idle-exit", repr(2 * sess.startup_budget())]
         sess.spawn("drive", ["-m", "plant_emulator", "--drive", "cia402", "--node-id", "5",
-                             "--summary", str(tmp_path / "drive.json"), *hil_env.rt_args()])
+                             "--summary", str(tmp_path / "drive.json"), *idle,
+                             *hil_env.rt_args()])
         bus = ["--bus-config", str(sess.config)]  # a real drive's loop is real time too
         probe = cmds[0].replace("--seconds 30", "--seconds 0.5").replace("docs/", f"{REPO}/docs/")
         res = _run([*argv(probe), *bus], tmp_path, timeout=120)
