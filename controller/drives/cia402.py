@@ -615,17 +615,24 @@ class Cia402Drive:
                     why)
         self._send_rpdo(cia402.DISABLE_OPERATION.word, 0)
         wait = self.s.window(max(SHUTDOWN_WAIT_PERIODS * self.dt, 0.05))
-        if self.s.lockstep:  # the TPDOs of the SYNC already sent first, then one more SYNC
-            self._receive_until(lambda: self.cycle is None or self.cycle.velocity is not None,
-                                wait)
+        if self.s.lockstep:
+            # the TPDOs of the SYNC already sent first, then one more SYNC: the drive's
+            # answer to it tells its state (however long a slow machine takes for it)
+            def answered() -> bool:
+                return self.cycle is None or self.cycle.velocity is not None
+
+            self._receive_until(answered, wait)
             self._send_sync()
-        self._receive_until(lambda: self.state is not State.OPERATION_ENABLED, wait)
+            self._receive_until(answered, wait)
+        else:
+            self._receive_until(lambda: self.state is not State.OPERATION_ENABLED, wait)
         log.info("controller: drive statusword 0x%04X (%s) after disable operation",
                  self.statusword or 0, self.state.label if self.state else "no state")
         if self.state is State.OPERATION_ENABLED:
-            log.error("controller: the drive is still in OPERATION ENABLED %.0f ms after "
-                      "disable operation (another master's RPDO?)", wait * 1e3)
-            self._peer(f"the drive stayed in OPERATION ENABLED {wait * 1e3:.0f} ms after "
+            after = "a cycle" if self.s.lockstep else f"{wait * 1e3:.0f} ms"
+            log.error("controller: the drive is still in OPERATION ENABLED %s after "
+                      "disable operation (another master's RPDO?)", after)
+            self._peer(f"the drive stayed in OPERATION ENABLED {after} after "
                        "disable operation (statusword "
                        f"0x{self.statusword or 0:04X}): another RPDO on the bus?")
         self._send_nmt(cob.NmtCommand.ENTER_PRE_OPERATIONAL)

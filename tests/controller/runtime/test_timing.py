@@ -8,9 +8,11 @@ import math
 import time
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from controller.runtime import timing
 from controller.runtime.timing import (
     ClockMap,
     Schedule,
@@ -29,17 +31,23 @@ def test_schedule_is_absolute() -> None:
     assert Schedule.starting_now(250.0).period_ns == 4_000_000
 
 
-def test_wait_until_polls_until_the_deadline_and_never_returns_early() -> None:
+def test_wait_until_polls_until_the_deadline_and_never_returns_early(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """On a clock that only `poll` advances (a sleep of exactly its timeout, a spin of
+    1 us), so the outcome does not depend on how busy the machine is."""
+    clock = [1_000_000_000]
     timeouts: list[float] = []
 
     def poll(timeout: float) -> None:
         timeouts.append(timeout)
-        time.sleep(timeout)
+        clock[0] += round(timeout * 1e9) if timeout else 1_000
 
-    deadline = now_ns() + 20_000_000
+    monkeypatch.setattr(timing, "now_ns", lambda: clock[0])
+    deadline = clock[0] + 20_000_000
     woke = wait_until(deadline, 2_000_000, poll)
     assert woke >= deadline
-    assert timeouts[0] > 0.0 and 0.0 in timeouts  # slept, then spun (poll(0))
+    assert timeouts[0] == pytest.approx(0.018)  # slept until the spin window,
+    assert timeouts[1:] and set(timeouts[1:]) == {0.0}  # then spun (poll(0)) to it
 
 
 def test_clock_map_maps_wall_time_to_the_monotonic_scale() -> None:
