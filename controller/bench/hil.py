@@ -622,8 +622,23 @@ def run_hil(cfg: HilConfig, out: str | Path, notice: Callable[[str], object] = p
         return collect(cfg, out, setup, wall, plan, codes)
     except HilError as exc:
         write_json(out / "summary.json", {"status": "failed", "error": str(exc),
+                                          "record_errors": record_errors(out),
                                           "files": sorted(p.name for p in out.iterdir())})
         raise
+
+
+def record_errors(out: Path) -> dict[str, str]:
+    """Node -> why its record stopped (``ENOSPC (...) writing FILE``), from the nodes'
+    summaries in `out` (those that wrote one and named an error)."""
+    errors = {}
+    for node in ("drive", "controller"):
+        try:
+            error = read_json(out / f"{node}.json").get("record_error")
+        except (OSError, ValueError, AttributeError):
+            continue
+        if error:
+            errors[node] = str(error)
+    return errors
 
 
 def _run_nodes(cfg: HilConfig, out: Path, notice: Callable[[str], object],
@@ -822,6 +837,7 @@ def collect(cfg: HilConfig, out: Path, setup: BusSetup, wall: float,
     n = len(drive["tick"])
     misses = int(np.sum(drive["late"]))
     attribution, stalls = attribute(cfg, out, drive, plan)
+    stopped = record_errors(out)  # a record that stopped (disk full) is a faulted run
     empty = latency_stats([])
     summary = HilSummary(
         run=run_summary(s, trace, wall),
@@ -846,8 +862,10 @@ def collect(cfg: HilConfig, out: Path, setup: BusSetup, wall: float,
         cpu=CpuInfo(_cpu(d_sum), _cpu(c_sum), _cpu(l_sum)),
         bus_load=_bus_load(cfg, l_sum.frames if l_sum else 0, d_sum.loop_s),
         status="faulted" if (c_sum is None or c_sum.fault_events or d_sum.sto is not None
-                             or any(rc == 1 for rc in (codes or {}).values())) else "ok",
+                             or any(rc == 1 for rc in (codes or {}).values())
+                             or stopped) else "ok",
         exit_codes=dict(codes or {}),
+        record_errors=stopped,
     )
     write_results(trace, summary, out)
     return HilResult(trace, summary, out, drive, ctrl)

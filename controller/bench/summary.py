@@ -170,6 +170,7 @@ class HilSummary:
     bus_load: BusLoad
     status: str = "ok"  # "ok", or "faulted": a node latched a fault or went to safe stop
     exit_codes: dict[str, int] = field(default_factory=dict)  # of the nodes
+    record_errors: dict[str, str] = field(default_factory=dict)  # node -> ENOSPC ... FILE
 
     @property
     def faulted(self) -> bool:
