@@ -129,7 +129,12 @@ class NodeConfig:
     until stopped); `idle_exit`: stop after that many seconds without any frame;
     `wall_clock_ticks`: the drive's tick advances with the wall clock (real time; False
     in lockstep, where the drive waits for every answer: no deadline or queue flags, and
-    the stale window is `lockstep_timeout` unless `stale_timeout` says otherwise)."""
+    the stale window is `lockstep_timeout` unless `stale_timeout` says otherwise).
+    `relative_start`: the reference is relative to the position read at tick 0 (a real
+    axis stands wherever it stands); `extent`: the (lowest, highest) position the task
+    needs relative to its start, p.e. included (`reference.extent`): from the position
+    at tick 0 it must lie inside [x_min, x_max], else LIMIT_POSITION latches at tick 0,
+    before anything moves."""
 
     spec: ControlSpec
     ticks: int | None = None
@@ -140,6 +145,8 @@ class NodeConfig:
     overruns: dict[int, int] = field(default_factory=dict)  # tick -> busy-wait us (tests)
     wall_clock_ticks: bool = True
     lockstep_timeout: float = LOCKSTEP_WINDOW_S
+    relative_start: bool = False  # the task starts where the axis is at tick 0
+    extent: tuple[float, float] | None = None  # the task's room (relative), checked at 0
 
     def __post_init__(self) -> None:
         if self.spec.rate_hz > schedule.MAX_LOOP_RATE_HZ:
@@ -218,6 +225,7 @@ class ControllerNode:
         self.fault_events: list[FaultEvent] = []
         self.flags = frames.Fault(0)
         self.tick: int | None = None  # newest valid feedback tick (the drive's tick)
+        self.origin: float | None = None  # where the task starts (the position at tick 0)
         self.last_valid_ns: int | None = None
         self.rearm_requested = False
         self.behind = 0
@@ -437,8 +445,15 @@ class ControllerNode:
             elif abs(fb.v) > lim.v_max:
                 self.latch(frames.Fault.LIMIT_VELOCITY,
                            f"|v| = {abs(fb.v)!r} m/s > {lim.v_max}", send=False)
+        if self.origin is None:
+            self._start_at(fb.x)
+        origin = self.origin or 0.0
         if not self.latched:
-            u, xd, vd, xd_nom = self.law.step(tick, fb.x, fb.v)
+            if origin:  # (a zero origin changes no bit: the offline bench's trace)
+                u, xd, vd, xd_nom = self.law.step(tick, fb.x - origin, fb.v)
+                xd, xd_nom = xd + origin, xd_nom + origin
+            else:
+                u, xd, vd, xd_nom = self.law.step(tick, fb.x, fb.v)
             if not abs(u) <= lim.force:
                 self.latch(frames.Fault.LIMIT_FORCE, f"|u| = {abs(u)!r} N > {lim.force}",
                            send=False)
@@ -467,6 +482,20 @@ class ControllerNode:
             self.record.pump()
         if self.cfg.ticks is not None and tick >= self.cfg.ticks - 1:
             self.done = True
+
+    def _start_at(self, x: float) -> None:
+        """The first sample: the task's origin, and its room inside the window."""
+        self.origin = x if self.cfg.relative_start else 0.0
+        lim, room = self.cfg.limits, self.cfg.extent
+        if room is None or self.latched:
+            return
+        lo, hi = self.origin + room[0], self.origin + room[1]
+        if lo < lim.x_min or hi > lim.x_max:
+            self.latch(frames.Fault.LIMIT_POSITION,
+                       f"the task from x = {self.origin * 1e3:.1f} mm needs [{lo * 1e3:.1f}, "
+                       f"{hi * 1e3:.1f}] mm (p.e. included), outside the window "
+                       f"[{lim.x_min * 1e3:g}, {lim.x_max * 1e3:g}] mm: nothing was moved",
+                       send=False)
 
     # ---------------------------------------------------------------- outputs
 

@@ -79,6 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="plant.NAME=VALUE", help="override a PlantParams field")
     p.add_argument("--variant", default="nominal", choices=list(VARIANTS))
+    p.add_argument("--x0", type=float, default=0.0, metavar="METRE",
+                   help="where the axis stands when the drive starts [m] (default 0)")
     p.add_argument("--cmd-timeout-cycles", type=int, metavar="CYCLES",
                    help="cycles without a valid FORCE_CMD before safe torque off "
                         "(friction-hil; default 10)")
@@ -130,7 +132,7 @@ def _friction_hil(args: argparse.Namespace, p: argparse.ArgumentParser):  # -> n
     targets = apply_overrides({"plant": variant(args.variant)}, args.overrides)
     return DriveConfig(args.rate, args.duration, targets["plant"], args.mode,
                        args.cmd_timeout_cycles, args.spin_us, args.lockstep_timeout,
-                       args.start_delay)
+                       args.start_delay, args.x0)
 
 
 def _cia402(args: argparse.Namespace):  # -> Cia402Config
@@ -144,7 +146,8 @@ def _cia402(args: argparse.Namespace):  # -> Cia402Config
     targets = apply_overrides({"plant": variant(args.variant)}, args.overrides)
     return Cia402Config(args.node_id, args.eds, targets["plant"], args.mode, args.duration,
                         args.lockstep_timeout, 30.0 if args.idle_exit is None
-                        else args.idle_exit, session_exit=bool(args.exit_on_session_end))
+                        else args.idle_exit, session_exit=bool(args.exit_on_session_end),
+                        x0=args.x0)
 
 
 def main(argv: list[str] | None = None) -> int:

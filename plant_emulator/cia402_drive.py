@@ -101,9 +101,12 @@ class Cia402Config:
     #: as a real one does (STOPPED answers heartbeats and obeys NMT start; reset node
     #: boots again with its defaults), until its idle timeout.
     session_exit: bool = False
+    x0: float = 0.0  # m: where the axis stands when the drive starts
 
     def __post_init__(self) -> None:
         cob.check_node_id(self.node_id)
+        if not math.isfinite(self.x0):
+            raise ValueError(f"x0 must be a finite position [m], got {self.x0!r}")
         if self.mode not in ("realtime", "lockstep"):
             raise ValueError(f"mode must be realtime or lockstep, got {self.mode!r}")
         if self.duration is not None and not (math.isfinite(self.duration)
@@ -136,7 +139,7 @@ class Cia402Drive(CanopenSlave):
                          eds.load_od(cfg.eds, cfg.node_id), send, bus, log)
         self.cfg = cfg
         self.plant = Plant(cfg.plant)
-        self.s = PlantState()
+        self.s = PlantState(x=cfg.x0)
         # the state machine and the commands
         self.state = State.NOT_READY_TO_SWITCH_ON
         self.controlword = 0

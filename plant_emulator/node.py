@@ -80,8 +80,11 @@ class DriveConfig:
     spin_us: float = 200.0  # poll (spin) this long before each deadline
     lockstep_timeout: float = LOCKSTEP_WINDOW_S  # s to wait for a command in lockstep
     start_delay: float = 0.05  # s from start to tick 0 (real time)
+    x0: float = 0.0  # m: where the axis stands when the drive starts
 
     def __post_init__(self) -> None:
+        if not math.isfinite(self.x0):
+            raise ValueError(f"x0 must be a finite position [m], got {self.x0!r}")
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
             raise ValueError(f"rate must be > 0 Hz, got {self.rate_hz!r}")
         if self.rate_hz > MAX_LOOP_RATE_HZ:
@@ -347,7 +350,7 @@ class DriveNode:
         spin = round(cfg.spin_us * 1e3)
         sched = Schedule.starting_now(cfg.rate_hz, round(cfg.start_delay * 1e9))
         realtime = cfg.mode == "realtime"
-        s = PlantState()
+        s = PlantState(x=cfg.x0)
         t0 = time.monotonic()
         try:
             wake = wait_until(sched.due(0), spin, self._poll) if realtime else now_ns()

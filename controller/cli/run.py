@@ -204,6 +204,9 @@ def cmd_run(args: argparse.Namespace, make_law: Any = None) -> int:
         if make_law is not None:
             law, ticks = make_law(limits, spec, scaling if a.drive == "cia402" else None)
             cfg = dataclasses.replace(cfg, ticks=ticks)
+        else:  # the task starts where the axis stands, in the room the window has
+            cfg = dataclasses.replace(cfg, relative_start=True,
+                                      extent=task_room(spec, duration, limits, a))
     except ValueError as exc:
         raise CliError(str(exc)) from None
     try:
@@ -224,6 +227,27 @@ def cmd_run(args: argparse.Namespace, make_law: Any = None) -> int:
         raise CliError(str(exc)) from None
     print(closing_line(node, rc), file=sys.stderr)
     return rc
+
+
+UNBOUNDED_S = 600.0  # a run without --duration: the task's room over this long
+
+
+def task_room(spec: Any, duration: float | None, limits: Limits, a: argparse.Namespace
+              ) -> tuple[float, float]:
+    """The room the task needs relative to its start, p.e. included; CliError if it is
+    wider than the window (a run without a duration: over `UNBOUNDED_S`)."""
+    from controller.law.reference import extent
+
+    lo, hi = extent(spec.reference(), duration if duration is not None else UNBOUNDED_S,
+                    spec.dt if duration is not None else max(spec.dt, 0.01))
+    if hi - lo > limits.x_max - limits.x_min:
+        where = f" (from {a.config})" if a.config else ""
+        span = f"{duration:g} s" if duration is not None else f"{UNBOUNDED_S:g} s (no --duration)"
+        raise CliError(f"task {spec.task!r}{where} needs {(hi - lo) * 1e3:.1f} mm of travel "
+                       f"over {span}, p.e. included ([{lo * 1e3:.1f}, {hi * 1e3:.1f}] mm from "
+                       f"its start), more than the window [{limits.x_min * 1e3:g}, "
+                       f"{limits.x_max * 1e3:g}] mm: shorten it, or pick a task that fits")
+    return lo, hi
 
 
 def closing_line(node: ControllerNode, rc: int) -> str:

@@ -137,3 +137,11 @@ def reference_for(controller: Controller, reference: Reference, t: float) -> Ref
     if getattr(controller, "generates_pe", False):
         return reference.nominal(t)
     return reference.sample(t)
+
+
+def extent(reference: Reference, duration: float, dt: float) -> tuple[float, float]:
+    """(lowest, highest) position [m] the task needs relative to where it starts (0, the
+    axis' position then, included), over ticks 0..round(duration / dt), p.e. included."""
+    n = round(duration / dt)
+    xs = [reference.sample(k * dt).xd for k in range(n + 1)]
+    return min(0.0, *xs), max(0.0, *xs)

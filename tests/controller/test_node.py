@@ -16,7 +16,8 @@ PROBE = """
 import json, runpy, sys, time
 t0 = time.perf_counter()
 sys.argv = ["controller", "run", "--interface", "virtual", "--channel", "node-import",
-            "--ignore-config", "--task", "ramp", "--controller", "adaptive", *sys.argv[1:],
+            "--ignore-config", "--task", "ramp", "--duration", "60", "--controller",
+            "adaptive", *sys.argv[1:],
             "--idle-exit", "0.2"]
 try:
     runpy.run_module("controller", run_name="__main__")
@@ -416,5 +417,42 @@ def test_a_foreign_feedback_tick_is_a_named_fault_and_the_tick_never_jumps() -> 
         feedback(53, 53)  # three lost: 3 periods passed, accepted
         assert w.node.tick == 53 and [r[0] for r in w.node.rows][-3:] == [49, 50, 53]
         assert w.node.rx.stats.rejected == {"Ahead": 1} and w.node.rx.stats.lost == 2
+    finally:
+        w.close()
+
+
+def test_the_task_starts_where_the_axis_stands() -> None:
+    """A real axis stands wherever it stands: the reference is relative to the position
+    read at tick 0, and the trace's desired positions are absolute."""
+    w = Wire(relative_start=True, extent=(0.0, 0.06))
+    try:
+        for k in range(5):
+            w.feedback(k, at=k, x=0.05)
+        origin = w.node.origin
+        assert origin is not None and abs(origin - 0.05) < 1e-6 and not w.node.latched
+        ramp = w.node.law.reference  # xd(t) = 0.02 t from the start
+        i = w.node.columns.index("xd")
+        xd = [row[i] for row in w.node.rows]
+        assert xd == [origin + ramp.sample(k * 1e-3).xd for k in range(5)]
+        # standing at the reference, the PID asks for its feed-forward only: no step to 0
+        forces = [f.force for f in w.sent() if isinstance(f, frames.ForceCommand)]
+        assert max(abs(u) for u in forces) < 0.2, forces
+    finally:
+        w.close()
+
+
+def test_a_task_that_would_leave_the_window_from_the_start_latches_before_it_moves() -> None:
+    from controller.node import Limits
+
+    w = Wire(relative_start=True, extent=(-0.01, 0.11),
+             limits=Limits(x_min=-0.1, x_max=0.1))
+    try:
+        w.feedback(0, at=0, x=0.05)
+        assert w.node.latched is frames.Fault.LIMIT_POSITION
+        reason = w.node.fault_events[0].reason
+        assert "from x = 50.0 mm needs [40.0, 160.0] mm" in reason, reason
+        assert "outside the window [-100, 100] mm: nothing was moved" in reason
+        forces = [f.force for f in w.sent() if isinstance(f, frames.ForceCommand)]
+        assert forces and all(u == 0.0 for u in forces)
     finally:
         w.close()

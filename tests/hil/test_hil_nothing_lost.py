@@ -139,7 +139,8 @@ def test_the_controller_latches_when_the_drive_reports_safe_stop(hil_env, tmp_pa
     script[40].append((status[40], "drive safe stop"))
     with Session(tmp_path, hil_env.transport) as sess:
         ctrl = sess.spawn("controller", ["-m", "controller", "run", "--task", "ramp",
-                                         "--controller", "static", "--rate",
+                                         "--duration", "100", "--controller", "static",
+                                         "--rate",
                                          repr(hil_env.rate_hz), "--stale-cycles", "50",
                                          "--idle-exit", "60", *hil_env.rt_args(), "--log",
                                          str(tmp_path / "controller.csv"), "--summary",

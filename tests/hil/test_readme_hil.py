@@ -38,6 +38,13 @@ def _run(args: list[str], cwd: Path, timeout: float = 900) -> subprocess.Complet
                           check=False)
 
 
+def _ticks(cmd: str) -> float:
+    """The ticks a ``run`` command asks for: --duration times --rate (1 kHz default)."""
+    words = cmd.split()
+    rate = float(words[words.index("--rate") + 1]) if "--rate" in words else 1000.0
+    return float(words[words.index("--duration") + 1]) * rate
+
+
 def _bus(hil_env, cmd: str) -> str:  # type: ignore[no-untyped-def]
     return f"{cmd} --transport {hil_env.transport}"
 
@@ -129,9 +136,11 @@ def test_the_real_drive_commands_run_against_the_emulated_drive(hil_env, tmp_pat
     with Session(tmp_path, hil_env.transport) as sess:
         # the drive idles while each command starts (half a minute and more in the guest)
         idle = ["--idle-exit", repr(2 * sess.startup_budget())]
-        sess.spawn("drive", ["-m", "plant_emulator", "--drive", "cia402", "--node-id", "5",
-                             "--summary", str(tmp_path / "drive.json"), *idle,
-                             *hil_env.rt_args()])
+        drive = sess.spawn("drive", ["-m", "plant_emulator", "--drive", "cia402",
+                                     "--node-id", "5", "--summary",
+                                     str(tmp_path / "drive.json"), *idle,
+                                     "--exit-on-session-end", "--x0", "0.05",  # at +50 mm
+                                     *hil_env.rt_args()])
         bus = ["--bus-config", str(sess.config)]  # a real drive's loop is real time too
         probe = cmds[0].replace("--seconds 30", "--seconds 0.5").replace("docs/", f"{REPO}/docs/")
         res = _run([*argv(probe), *bus], tmp_path, timeout=120)
@@ -142,6 +151,9 @@ def test_the_real_drive_commands_run_against_the_emulated_drive(hil_env, tmp_pat
         assert res.returncode == 0, res.stderr
         assert "tick 0" in res.stderr and "LATCHED FAULT" not in res.stderr, res.stderr
         assert "disable operation, NMT pre-operational" in res.stderr
+        drive.proc.wait(60)  # the session is over: the drive writes its summary
+        summary = json.loads((tmp_path / "drive.json").read_text())  # the whole run
+        assert summary["faults"] == 0 and summary["ticks"] >= 0.9 * _ticks(run)
 
 
 def test_make_bench_thesis_cia402_runs(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]

@@ -37,10 +37,10 @@ def test_the_example_file_reads_into_the_run_options() -> None:
     assert (a.interface, a.channel, a.bitrate) == ("socketcan", "can0", 1_000_000)
     assert (a.drive, a.node_id, a.master_id) == ("cia402", 5, 127)
     assert (a.encoder, a.rated_torque, a.force_per_torque) == (10_000_000, 100, 100.0)
-    assert (a.task, a.controller, a.arith, a.rate, a.duration) == ("ramp", "adaptive",
+    assert (a.task, a.controller, a.arith, a.rate, a.duration) == ("sine", "adaptive",
                                                                   "float", 1000.0, 30.0)
     assert a.pe == ["0.01@2.0@0.0"]
-    assert a.force_limit == 5.0 and a.x_min == pytest.approx(-0.1) and a.v_max == 0.5
+    assert a.force_limit == 5.0 and a.x_min == pytest.approx(-0.15) and a.v_max == 0.5
     assert a.drive_heartbeat_timeout == pytest.approx(0.35)
     assert "controller.kp=3.0" in a.overrides
 

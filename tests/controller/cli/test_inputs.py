@@ -98,7 +98,8 @@ def _run(*argv: str, env: dict[str, str] | None = None) -> subprocess.CompletedP
                           timeout=120, check=False, cwd=REPO, env=env)
 
 
-@pytest.mark.parametrize("argv", [["-m", "controller", "run", "--task", "ramp"],
+@pytest.mark.parametrize("argv", [["-m", "controller", "run", "--task", "ramp",
+                                   "--duration", "1"],
                                   ["-m", "plant_emulator", "--duration", "1"]])
 def test_no_interface_is_a_clear_error(argv: list[str]) -> None:
     env = {k: v for k, v in os.environ.items() if not k.startswith("CAN_")}
@@ -187,7 +188,7 @@ def test_a_limit_error_is_a_sentence_not_a_dataclass(capsys: pytest.CaptureFixtu
 # ------------------------------------------------------------ issue 15 item 7
 
 RUN = ["run", "--interface", "virtual", "--channel", "inputs-issue15", "--ignore-config",
-       "--task", "ramp", "--idle-exit", "0.2"]
+       "--task", "ramp", "--duration", "10", "--idle-exit", "0.2"]
 
 
 @pytest.mark.parametrize(("extra", "expect"), [
@@ -237,3 +238,17 @@ def test_the_drive_emulator_bad_outputs_are_one_line(
     lines = [ln for ln in err.strip().splitlines() if "error" in ln]
     assert "Traceback" not in err and len(lines) == 1, err
     assert f"{option} /sys/friction-hil.out: cannot write there" in lines[0]
+
+
+@pytest.mark.parametrize(("extra", "expect"), [
+    (["--task", "ramp"], "task 'ramp' (from docs/axis.toml) needs 605.3 mm of travel over 30 s"),
+    (["--task", "step", "--x-min", "-0.5", "--x-max", "0.5"],
+     "task 'step' (from docs/axis.toml) needs 1010.0 mm of travel"),
+])
+def test_a_task_wider_than_the_window_is_refused_before_anything_runs(
+        capfd: pytest.CaptureFixture[str], extra: list[str], expect: str) -> None:
+    """The shipped axis file's ramp (2 cm/s for 30 s) left its +-100 mm window at 4 s;
+    now a task whose travel, p.e. included, is wider than the window is one line, exit 2,
+    before the bus is opened."""
+    _node_fails(capfd, ["run", "--config", "docs/axis.toml", "--interface", "virtual",
+                        "--channel", "inputs-room", *extra], expect)
