@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Run the HIL suite (tests/hil) where a CAN socket opens:
 #   - natively on vcan0 when this host's kernel has SocketCAN (the suite creates vcan0 as root);
-#   - otherwise twice: the whole suite natively on python-can's udp_multicast confined to
-#     lo in a private network namespace (FRICTION_HIL_TRANSPORT=udp-loopback, 250 Hz), then
-#     the tests marked `vcan` (the ones about the SocketCAN path: real-time timing on the
+#   - otherwise twice, side by side: the whole suite natively on python-can's udp_multicast
+#     confined to lo in a private network namespace (FRICTION_HIL_TRANSPORT=udp-loopback,
+#     250 Hz), and the tests marked `vcan` (the ones about the SocketCAN path: real-time timing on the
 #     kernel's timestamps, lockstep on raw sockets, the broadcast manager's SYNC, the
 #     README's demo and node commands; each file says why its marked tests must run there)
 #     inside the QEMU guest of tools/vcan_vm.py, which boots with vcan0 up. The guest runs
@@ -31,12 +31,8 @@ sys.exit(0 if vcan_vm.host_has_socketcan() else 1)'; then
     exec "$PY" -m pytest tests/hil "$@"
 fi
 
-echo "run_hil_tests: no SocketCAN on this host: tests/hil natively on udp-loopback" >&2
-FRICTION_HIL_TRANSPORT=udp-loopback "$PY" -m pytest tests/hil -p no:cacheprovider "$@"
-
-timeout=${HIL_GUEST_TIMEOUT:-1500}
-echo "run_hil_tests: and the vcan tests in the vcan0 guest (expected 8-12 min on a 2-core" \
-     "host, quiet or loaded; the guest is stopped after ${timeout} s)" >&2
+echo "run_hil_tests: no SocketCAN on this host: tests/hil natively on udp-loopback and the" \
+     "vcan tests in the vcan0 guest, side by side" >&2
 t0=$SECONDS
 "$PY" - <<'EOF'
 import compileall, pathlib, sys, sysconfig
@@ -44,16 +40,37 @@ roots = ["controller", "plant_emulator", "tests", "tools", sysconfig.get_paths()
 ok = all(compileall.compile_dir(r, quiet=2, workers=0) for r in roots if pathlib.Path(r).is_dir())
 sys.exit(0 if ok else 1)
 EOF
-# at QEMU's niceness, so a loaded host does not make the guest look fast beside it
+# at QEMU's niceness, so a loaded host does not make the guest look fast beside it; before
+# the native run starts, which loads the host itself
 nice_pace=()
 [[ $(id -u) = 0 ]] && nice_pace=(nice -n "${HIL_GUEST_NICE:--10}")
 pace=$("${nice_pace[@]}" "$PY" tests/hil/pace.py)
 echo "run_hil_tests: byte-compiled in $((SECONDS - t0)) s; host pace ${pace} s" >&2
+
+# The native run (its real-time nodes at SCHED_FIFO, ahead of QEMU) and the guest (QEMU
+# at nice -10, one vCPU: about one core) share the two cores, so their times overlap
+# instead of adding up. The native run's output follows the guest's.
+native_log=$(mktemp)
+trap 'rm -f "$native_log"' EXIT
+FRICTION_HIL_TRANSPORT=udp-loopback "$PY" -m pytest tests/hil -p no:cacheprovider "$@" \
+    >"$native_log" 2>&1 &
+native_pid=$!
+
+timeout=${HIL_GUEST_TIMEOUT:-1500}
+echo "run_hil_tests: the vcan tests in the vcan0 guest (expected 8-12 min on a 2-core" \
+     "host, quiet or loaded; the guest is stopped after ${timeout} s)" >&2
 env_args=(-e "FRICTION_HIL_HOST_PACE_S=$pace")
 [[ -n ${FRICTION_HIL_RATE:-} ]] && env_args+=(-e "FRICTION_HIL_RATE=$FRICTION_HIL_RATE")
 [[ -n ${FRICTION_HIL_RT_PRIORITY:-} ]] && env_args+=(-e "FRICTION_HIL_RT_PRIORITY=$FRICTION_HIL_RT_PRIORITY")
 # only the files that hold vcan tests: the guest need not import (under TCG) the others
 mapfile -t files < <(grep -l "pytest.mark.vcan" tests/hil/test_*.py)
-exec "$PY" tools/vcan_vm.py --timeout "$timeout" --smp "${HIL_GUEST_SMP:-1}" \
+guest_rc=0
+"$PY" tools/vcan_vm.py --timeout "$timeout" --smp "${HIL_GUEST_SMP:-1}" \
     --nice "${HIL_GUEST_NICE:--10}" "${env_args[@]}" -- \
-    "$PY" -m pytest "${files[@]}" -m vcan -p no:cacheprovider "$@"
+    "$PY" -m pytest "${files[@]}" -m vcan -p no:cacheprovider "$@" || guest_rc=$?
+native_rc=0
+wait "$native_pid" || native_rc=$?
+echo "run_hil_tests: tests/hil natively on udp-loopback (exit $native_rc):" >&2
+cat "$native_log"
+echo "run_hil_tests: the guest's vcan tests exit $guest_rc, the native run's $native_rc" >&2
+[[ $guest_rc = 0 && $native_rc = 0 ]]
