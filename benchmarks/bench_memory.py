@@ -71,9 +71,9 @@ def main() -> int:
                                          "--summary", str(out / "drive.json")])
             ctrl = sess.spawn("controller", [
                 "-m", "controller", "run", "--drive", "cia402", "--node-id", str(NODE),
-                "--task", "ramp", "--controller", "adaptive", "--rate", f"{args.rate:g}",
+                "--task", "sine", "--controller", "adaptive", "--rate", f"{args.rate:g}",
                 "--duration", f"{seconds + 5:g}", "--stale-cycles", "50",
-                *(["--lockstep", "--stale-timeout", "5"] if args.lockstep else []),
+                *(["--lockstep"] if args.lockstep else []),
                 "--log", str(out / "controller.csv"),
                 "--summary", str(out / "controller.json")])
             how = "in lockstep" if args.lockstep else "in real time"

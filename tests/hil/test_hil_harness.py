@@ -23,7 +23,7 @@ from plant_emulator.stepper import Plant
 
 
 def test_timeout_stops_every_node(hil_env, tmp_path) -> None:
-    s = scenario("--task", "ramp", "--duration", "600", "--rate", repr(hil_env.rate_hz))
+    s = scenario("--task", "sine", "--duration", "600", "--rate", repr(hil_env.rate_hz))
     cfg = HilConfig(s, "realtime", hil_env.transport, timeout=2.0, plot=False,
                     log_frames=False)
     with pytest.raises(HilError, match="still running after 2 s"):
@@ -55,7 +55,7 @@ def test_a_dead_controller_in_lockstep_stops_the_run_within_a_second(hil_env, tm
                                                                       ) -> None:
     """Lockstep: the drive would wait 5 s per tick for a dead controller (safe stop after
     about 50 s); the harness must see the death itself and say who died."""
-    s = scenario("--task", "ramp", "--duration", "600", "--rate", "1000")
+    s = scenario("--task", "sine", "--duration", "600", "--rate", "1000")
     cfg = HilConfig(s, "lockstep", hil_env.transport, plot=False, log_frames=False)
     killer = ControllerKiller(tmp_path, "controller.log", "drive reports mode RUN")
     with pytest.raises(HilError, match=r"controller was killed by SIGKILL \(exit code -9\)"):

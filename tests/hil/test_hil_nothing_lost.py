@@ -69,7 +69,7 @@ def test_a_killed_frame_logger_leaves_a_readable_log_with_its_start_time(hil_env
 
 def test_sigterm_to_the_harness_stops_every_node_and_finishes_every_file(hil_env,
                                                                          tmp_path) -> None:
-    proc = _hil(hil_env, tmp_path, "--duration", "600")
+    proc = _hil(hil_env, tmp_path, "--task", "sine", "--duration", "600")
     _wait_for(tmp_path / "drive.log", "controller reports mode RUN")
     time.sleep(1.0)
     proc.send_signal(signal.SIGTERM)
@@ -85,7 +85,7 @@ def test_sigterm_to_the_harness_stops_every_node_and_finishes_every_file(hil_env
 
 
 def test_kill_9_of_the_harness_leaves_the_streamed_records(hil_env, tmp_path) -> None:
-    proc = _hil(hil_env, tmp_path, "--duration", "600")
+    proc = _hil(hil_env, tmp_path, "--task", "sine", "--duration", "600")
     _wait_for(tmp_path / "drive.log", "controller reports mode RUN")
     time.sleep(2.5)
     proc.kill()
@@ -106,7 +106,7 @@ def test_a_failed_run_in_an_old_folder_leaves_no_old_results(hil_env, tmp_path) 
     (tmp_path / "summary.json").write_text('{"status": "ok", "old": true}\n')
     (tmp_path / "trace.png").write_bytes(b"old")
     (tmp_path / "notes.txt").write_text("mine")
-    proc = _hil(hil_env, tmp_path, "--duration", "600", "--timeout", "3")
+    proc = _hil(hil_env, tmp_path, "--task", "sine", "--duration", "600", "--timeout", "3")
     _out, err = proc.communicate(timeout=300)
     assert proc.returncode == 1, err
     summary = read_json(tmp_path / "summary.json")
@@ -162,7 +162,7 @@ def test_the_controller_latches_when_the_drive_reports_safe_stop(hil_env, tmp_pa
 
 def test_a_stopped_controller_sends_zero_force_and_the_drive_goes_safe(hil_env,
                                                                        tmp_path) -> None:
-    proc = _hil(hil_env, tmp_path, "--duration", "600")
+    proc = _hil(hil_env, tmp_path, "--task", "sine", "--duration", "600")
     _wait_for(tmp_path / "drive.log", "controller reports mode RUN")
     time.sleep(1.0)
     for pid in alive_pids_mentioning(str(tmp_path / "controller.csv")):
