@@ -37,8 +37,11 @@ from controller.bus.transport import BusSetup, TransportError, select_transport
 
 IN_GUEST = Path("/run/vcan-vm").is_dir()
 GUEST_RATE_HZ = 25.0
-#: The slowest guest (by `pace`) measured to hold GUEST_RATE_HZ: 4-6x here (a pure-Python
-#: loop; process start-up and system calls are 16-30x slower under TCG).
+#: Above this slowdown (by `pace`) the real-time tests step down from GUEST_RATE_HZ. A
+#: quiet guest measured 19.6x against a quiet host, so on this machine kind they run at
+#: 10 Hz (0 misses of 1000 in both profiles there, with the native HIL run beside it); the
+#: threshold was set from paces measured against a loaded host (4.3x, 6.3x), and 25 Hz
+#: was not re-checked with one vCPU and the native run beside the guest.
 GUEST_SLOWDOWN_REF = 8.0
 #: Rates a slower guest steps down to (their periods are whole milliseconds: CiA 402's
 #: interpolation period and the heartbeats stay exact).
