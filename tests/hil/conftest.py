@@ -44,8 +44,10 @@ GUEST_RATE_HZ = 25.0
 #: was not re-checked with one vCPU and the native run beside the guest.
 GUEST_SLOWDOWN_REF = 8.0
 #: Rates a slower guest steps down to (their periods are whole milliseconds: CiA 402's
-#: interpolation period and the heartbeats stay exact).
-GUEST_RATES_HZ = (25.0, 20.0, 12.5, 10.0, 8.0, 5.0)
+#: interpolation period and the heartbeats stay exact), 10 Hz at the least: the real-time
+#: tests' 1000-cycle ramp at 2 cm/s needs 2 m there, and the harness' +-3 m window would
+#: not hold it at 5 Hz (refused at tick 0).
+GUEST_RATES_HZ = (25.0, 20.0, 12.5, 10.0)
 
 
 @dataclass(frozen=True)
