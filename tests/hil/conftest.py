@@ -10,7 +10,7 @@ load on the machine does not eat their deadlines, and real-time runs start stall
 sentinels at SCHED_FIFO 99 (`controller.bench.stall_sentinel`) that tell the loop's misses from
 those during platform stalls.
 
-Rates: ``FRICTION_HIL_RATE`` [Hz]; default 250 natively and 25 in the guest, where
+Rates: ``FRICTION_HIL_RATE`` [Hz]; default 250 natively and 10 in the guest, where
 Python runs about 16-30x slower under TCG on one vCPU and the vCPU itself stalls for up
 to ~30 ms when the host is busy (measured: 100 Hz gives 3-13 % late cycles there).
 1 kHz figures come from benchmarks/bench_hil.py (native).
@@ -36,18 +36,17 @@ import pytest
 from controller.bus.transport import BusSetup, TransportError, select_transport
 
 IN_GUEST = Path("/run/vcan-vm").is_dir()
-GUEST_RATE_HZ = 25.0
+GUEST_RATE_HZ = 10.0  # 25 Hz failed the loop budget with the native run beside the guest
 #: Above this slowdown (by `pace`) the real-time tests step down from GUEST_RATE_HZ. A
-#: quiet guest measured 19.6x against a quiet host, so on this machine kind they run at
-#: 10 Hz (0 misses of 1000 in both profiles there, with the native HIL run beside it); the
-#: threshold was set from paces measured against a loaded host (4.3x, 6.3x), and 25 Hz
-#: was not re-checked with one vCPU and the native run beside the guest.
-GUEST_SLOWDOWN_REF = 8.0
+#: quiet guest measured 19.6x and about 30x against a quiet host (whose figure varies,
+#: 0.016-0.026 s); at 10 Hz both profiles had 0 misses of 1000 there, with the native HIL
+#: run beside the guest, and at 25 Hz the CiA 402 one failed its loop budget.
+GUEST_SLOWDOWN_REF = 40.0
 #: Rates a slower guest steps down to (their periods are whole milliseconds: CiA 402's
-#: interpolation period and the heartbeats stay exact), 10 Hz at the least: the real-time
-#: tests' 1000-cycle ramp at 2 cm/s needs 2 m there, and the harness' +-3 m window would
+#: interpolation period and the heartbeats stay exact), 8 Hz at the least: the real-time
+#: tests' 1000-cycle ramp at 2 cm/s needs 2.5 m there, and the harness' +-3 m window would
 #: not hold it at 5 Hz (refused at tick 0).
-GUEST_RATES_HZ = (25.0, 20.0, 12.5, 10.0)
+GUEST_RATES_HZ = (10.0, 8.0)
 
 
 @dataclass(frozen=True)
