@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Run the HIL suite (tests/hil) where a CAN socket opens:
 #   - natively on vcan0 when this host's kernel has SocketCAN (the suite creates vcan0 as root);
-#   - otherwise twice, side by side: the whole suite natively on python-can's udp_multicast
+#   - otherwise twice, one after the other: the whole suite natively on python-can's udp_multicast
 #     confined to lo in a private network namespace (FRICTION_HIL_TRANSPORT=udp-loopback,
 #     250 Hz), and the tests marked `vcan` (the ones about the SocketCAN path: real-time timing on the
 #     kernel's timestamps, lockstep on raw sockets, the broadcast manager's SYNC, the
@@ -31,8 +31,8 @@ sys.exit(0 if vcan_vm.host_has_socketcan() else 1)'; then
     exec "$PY" -m pytest tests/hil "$@"
 fi
 
-echo "run_hil_tests: no SocketCAN on this host: tests/hil natively on udp-loopback and the" \
-     "vcan tests in the vcan0 guest, side by side" >&2
+echo "run_hil_tests: no SocketCAN on this host: tests/hil natively on udp-loopback, then" \
+     "the vcan tests in the vcan0 guest" >&2
 t0=$SECONDS
 "$PY" - <<'EOF'
 import compileall, pathlib, sys, sysconfig
@@ -47,14 +47,12 @@ nice_pace=()
 pace=$("${nice_pace[@]}" "$PY" tests/hil/pace.py)
 echo "run_hil_tests: byte-compiled in $((SECONDS - t0)) s; host pace ${pace} s" >&2
 
-# The native run (its real-time nodes at SCHED_FIFO, ahead of QEMU) and the guest (QEMU
-# at nice -10, one vCPU: about one core) share the two cores, so their times overlap
-# instead of adding up. The native run's output follows the guest's.
-native_log=$(mktemp)
-trap 'rm -f "$native_log"' EXIT
+# The native run first, then the guest alone: side by side (the native nodes at SCHED_FIFO
+# ahead of QEMU) the guest's CiA 402 real-time test missed its loop budget in one run of
+# two, also at 10 Hz.
+native_rc=0
 FRICTION_HIL_TRANSPORT=udp-loopback "$PY" -m pytest tests/hil -p no:cacheprovider "$@" \
-    >"$native_log" 2>&1 &
-native_pid=$!
+    || native_rc=$?
 
 timeout=${HIL_GUEST_TIMEOUT:-1500}
 echo "run_hil_tests: the vcan tests in the vcan0 guest (expected 8-12 min on a 2-core" \
@@ -68,9 +66,5 @@ guest_rc=0
 "$PY" tools/vcan_vm.py --timeout "$timeout" --smp "${HIL_GUEST_SMP:-1}" \
     --nice "${HIL_GUEST_NICE:--10}" "${env_args[@]}" -- \
     "$PY" -m pytest "${files[@]}" -m vcan -p no:cacheprovider "$@" || guest_rc=$?
-native_rc=0
-wait "$native_pid" || native_rc=$?
-echo "run_hil_tests: tests/hil natively on udp-loopback (exit $native_rc):" >&2
-cat "$native_log"
 echo "run_hil_tests: the guest's vcan tests exit $guest_rc, the native run's $native_rc" >&2
 [[ $guest_rc = 0 && $native_rc = 0 ]]
