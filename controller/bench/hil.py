@@ -397,17 +397,18 @@ def control_args(s: Scenario) -> list[str]:
     return args + override_args(s, "controller")
 
 
-def idle_exit_s(cfg: HilConfig, startup_s: float) -> float:
+def idle_exit_s(cfg: HilConfig, startup_s: float | None = None) -> float:
     """A node's idle exit in the harness: its peer's start-up (`startup_s`, what the
-    session allows a node to get ready) and then a lockstep window of silence. Only a
-    failsafe: the harness supervises every child and ends the run itself."""
-    return startup_s + cfg.lockstep_timeout
+    session allows a node to get ready; None: the configured minimum) and then a lockstep
+    window of silence. Only a failsafe: the harness supervises every child and ends the
+    run itself."""
+    return (cfg.startup_timeout if startup_s is None else startup_s) + cfg.lockstep_timeout
 
 
 def controller_args(cfg: HilConfig, startup_s: float | None = None) -> list[str]:
     s = cfg.scenario
     lim = cfg.limits
-    idle = idle_exit_s(cfg, cfg.startup_timeout if startup_s is None else startup_s)
+    idle = idle_exit_s(cfg, startup_s)
     args = ["-m", "controller", cfg.node_command, *control_args(s), *cfg.node_args,
             "--stale-cycles",
             str(cfg.stale_cycles), "--force-limit", repr(lim.force), "--x-min", repr(lim.x_min),
@@ -425,7 +426,7 @@ def drive_args(cfg: HilConfig, startup_s: float | None = None) -> list[str]:
     s = cfg.scenario
     window = ["--lockstep-timeout", repr(cfg.lockstep_timeout)]
     if cfg.drive == "cia402":  # SYNC paces it; the master sets its period (0x60C2)
-        idle = idle_exit_s(cfg, cfg.startup_timeout if startup_s is None else startup_s)
+        idle = idle_exit_s(cfg, startup_s)
         return ["-m", "plant_emulator", "--drive", "cia402", "--node-id", str(cfg.node_id),
                 "--mode", cfg.mode, "--duration", repr(s.duration), "--variant", s.variant,
                 "--idle-exit", repr(idle), "--exit-on-session-end", *window,
