@@ -33,6 +33,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -50,6 +51,11 @@ from controller.runtime.timing import ClockMap, now_ns
 log = logging.getLogger("controller")
 
 PROFILE = "cia402"
+#: Lockstep on an echoing transport: how many SYNCs back an echo may name (late by up to
+#: three cycles). Without echoes (SocketCAN) a stranger's SYNC naming one of these counters
+#: goes unnoticed by the master; it never moves the lockstep tick, and the drive, which
+#: counts the master's SYNCs, still sees it.
+UNECHOED_SYNCS = 4
 SHUTDOWN_WAIT_PERIODS = 5  # after "disable operation": cycles to see SWITCHED ON
 
 
@@ -175,7 +181,8 @@ class Cia402Drive:
         self.syncs = 0  # SYNCs of the session so far
         self.last_counter: int | None = None
         self.sync_counter = 0  # the counter the master sent last (lockstep)
-        self._echoed = False  # the echo of that SYNC came back (udp)
+        # lockstep: the counters sent whose echo (udp) has not come back, oldest first
+        self._unechoed: deque[int] = deque(maxlen=UNECHOED_SYNCS)
         self.tick0_sync: int | None = None  # the SYNC of tick 0
         self.cycle: _Cycle | None = None
         self.controlword = Command.DISABLE_VOLTAGE.word
@@ -396,7 +403,7 @@ class Cia402Drive:
         if overflow:
             self.sync_counter = self.sync_counter % overflow + 1
             counter = self.sync_counter
-        self._echoed = False
+            self._unechoed.append(counter)
         self._send(cob.SYNC_ID, cob.sync_data(counter), "SYNC")
         self._new_cycle(1, now_ns())
 
@@ -427,11 +434,19 @@ class Cia402Drive:
 
     def _on_lockstep_sync(self, counter: int | None) -> None:
         """Lockstep: the master sends every SYNC itself, so the only SYNC it may see is
-        the echo of the one it sent last (the udp transport echoes); any other counter is
-        a SYNC the master did not send."""
+        the echo of one it sent (the udp transport echoes). The echo may come after the
+        drive's answer to it, even after the next SYNC (udp on loopback delivers one
+        datagram to each socket in turn, and a preempted vCPU can stall between two:
+        measured in CI, the echo of SYNC 197 after SYNC 198 was sent), but a node's own
+        frames come back in order: an echo names a counter still unechoed, and the older
+        ones before it never will. Any other counter is a SYNC the master did not send."""
         overflow = self.cfg.sync_overflow if self.cfg else 0
-        if not overflow or (counter == self.sync_counter and not self._echoed):
-            self._echoed = True
+        if not overflow:
+            self._stats.ignored_own += 1
+            return
+        if counter in self._unechoed:
+            while self._unechoed.popleft() != counter:
+                pass
             self._stats.ignored_own += 1
             return
         self._foreign_sync(counter, None)

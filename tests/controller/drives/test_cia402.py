@@ -26,15 +26,49 @@ from plant_emulator.cia402_node import Cia402Node
 NID = 5
 
 
+class LateEcho:
+    """The master's bus, echoing its own frames as udp does, with the echo of each SYNC
+    held back until the master has sent the next one: what a vCPU stalled between the
+    datagram's deliveries to the drive's socket and the master's did once in CI."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+        self.held: list[can.Message] = []
+        self.ready: list[can.Message] = []
+        self.late = 0  # echoes that came after the next SYNC was sent
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.bus, name)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.bus.send(msg, timeout)
+        if msg.arbitration_id == cob.SYNC_ID:
+            self.late += len(self.held)
+            self.ready += self.held
+            self.held = []
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        if self.ready:
+            return self.ready.pop(0)
+        end = time.monotonic() + (timeout if timeout is not None else 1e9)
+        while True:
+            msg = self.bus.recv(max(0.0, end - time.monotonic()))
+            if msg is None or msg.arbitration_id != cob.SYNC_ID or msg.is_rx:
+                return msg
+            self.held.append(msg)  # our own SYNC: it comes back after the next one
+
+
 class Bench:
     """Master and drive on one virtual channel, and a probe (the third party)."""
 
     def __init__(self, lockstep: bool = True, rate_hz: float = 100.0, ticks: int = 150,
-                 **settings: object) -> None:
+                 late_echo: bool = False, **settings: object) -> None:
         channel = f"master-{uuid.uuid4().hex}"
         self.dbus = can.Bus(interface="virtual", channel=channel)
-        self.mbus = can.Bus(interface="virtual", channel=channel,
-                            receive_own_messages=not lockstep)  # it counts its own SYNCs
+        self.mbus = can.Bus(interface="virtual", channel=channel,  # it counts its SYNCs
+                            receive_own_messages=not lockstep or late_echo)
+        if late_echo:
+            self.mbus = LateEcho(self.mbus)  # type: ignore[assignment]
         self.probe = can.Bus(interface="virtual", channel=channel)
         self.drive = Cia402Node(self.dbus, Cia402Config(  # ends with the session
             NID, mode="lockstep" if lockstep else "realtime", idle_exit=10.0,
@@ -117,6 +151,25 @@ def test_a_foreign_sync_latches_a_named_fault_and_the_tick_never_jumps(
     assert b.node.exit_code() == 1 and b.node.tick is not None and b.node.tick < 100
     b.assert_tick_never_jumped()
     b.assert_drive_safe()
+
+
+def test_lockstep_takes_the_echo_of_its_sync_after_the_next_one() -> None:
+    """CI, udp on loopback: the echo of the master's SYNC 197 came after it had sent 198
+    (the drive had answered first) and latched "a SYNC the master did not send" at tick
+    4033 of a lockstep identification. Own echoes come late but in order: the run
+    completes, every tick in order, and a stranger's SYNC still latches."""
+    b = Bench(late_echo=True)
+    b.run()
+    assert not b.node.latched and b.node.exit_code() == 0, b.reasons()
+    assert b.mbus.late >= 140  # type: ignore[attr-defined]
+    b.assert_tick_never_jumped()
+    assert b.ticks == list(range(150))
+    b = Bench(late_echo=True)
+    b.at_tick(40, lambda: b.send(cob.SYNC_ID, cob.sync_data(7)))
+    b.run()
+    assert b.node.latched.name == "PEER_FAULT", b.reasons()
+    assert "a SYNC the master did not send (counter 7" in b.reasons()[0]
+    b.assert_tick_never_jumped()
 
 
 def test_an_emcy_during_the_end_of_run_shutdown_latches() -> None:
