@@ -374,3 +374,33 @@ void fc_cycle_rearm(fc_cycle_t *c)
     fc_init(c->params, &c->state);
     c->last_valid_period = (int32_t)c->periods - 1;
 }
+
+static void tx_begin(fc_cycle_t *c, fc_can_frame_t *tx, int max_tx)
+{
+    c->tx = tx;
+    c->n_tx = 0;
+    c->max_tx = max_tx;
+}
+
+static int tx_end(fc_cycle_t *c)
+{
+    c->tx = NULL;
+    return c->n_tx;
+}
+
+int fc_cycle_latch(fc_cycle_t *c, uint32_t flag, fc_can_frame_t *tx, int max_tx)
+{
+    tx_begin(c, tx, max_tx);
+    latch(c, flag, 1);
+    return tx_end(c);
+}
+
+int fc_cycle_leave(fc_cycle_t *c, fc_can_frame_t *tx, int max_tx)
+{
+    int32_t next = c->tick >= 0 ? c->tick + 1 : 0;
+    tx_begin(c, tx, max_tx);
+    c->mode = FC_MODE_SAFE_STOP;
+    send_command(c, next, 0);
+    send_status(c, next);
+    return tx_end(c);
+}

@@ -129,5 +129,12 @@ int fc_cycle(fc_cycle_t *c, const fc_can_frame_t *rx, int n_rx, uint32_t timing_
              fc_ref_fn ref, void *user, fc_can_frame_t *tx, int max_tx);
 /* Clear a latched fault and start the law afresh (controller.node.ControllerNode.rearm). */
 void fc_cycle_rearm(fc_cycle_t *c);
+/* A fault the platform's supervision found (a silence measured on its clock, the task's
+ * room at the first FEEDBACK, the bus failing): latched as fc_cycle latches its own,
+ * CTRL_STATUS at once into tx. Returns the frames written (0 if already latched). */
+int fc_cycle_latch(fc_cycle_t *c, uint32_t flag, fc_can_frame_t *tx, int max_tx);
+/* The node is leaving (controller/drives/own.py OwnDrive.close): mode SAFE_STOP, a
+ * zero-force FORCE_CMD for the next tick and CTRL_STATUS into tx. Returns the count. */
+int fc_cycle_leave(fc_cycle_t *c, fc_can_frame_t *tx, int max_tx);
 
 #endif /* FC_CYCLE_H */

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import sys
 import uuid
 from dataclasses import dataclass, field
@@ -37,7 +36,8 @@ from pathlib import Path
 
 import can
 
-from controller.bus import crc, dbc, frames
+from controller.bus import crc, frames
+from controller.fixed.c_cycle import limit_words as c_limit_words
 from controller.fixed.qformat import FX
 from controller.fixed.registry import ControlSpec
 from controller.fixed.step import flatten
@@ -233,14 +233,10 @@ def _words(fixed: object) -> list[int]:
 
 
 def limit_words(lim: Limits, stale_cycles: int) -> list[int]:
-    """controller.node.Limits as fc_limits_t words, exactly: the node passes x_min <= x <=
-    x_max, |v| <= v_max, |u| <= force on the wire's values raw * 2^-frac."""
-    qx = dbc.signal_format("FEEDBACK", "Position").frac_bits
-    qv = dbc.signal_format("FEEDBACK", "Velocity").frac_bits
-    qu = dbc.signal_format("FORCE_CMD", "Force").frac_bits
-    return [math.ceil(math.ldexp(lim.x_min, qx)), math.floor(math.ldexp(lim.x_max, qx)),
-            math.floor(math.ldexp(lim.v_max, qv)),
-            min(math.floor(math.ldexp(lim.force, qu)), (1 << 31) - 1), stale_cycles]
+    """controller.node.Limits as fc_limits_t words (`controller.fixed.c_cycle.limit_words`,
+    the conversion the node's --c-cycle uses)."""
+    w = c_limit_words(lim.x_min, lim.x_max, lim.v_max, lim.force, stale_cycles)
+    return [w.x_min, w.x_max, w.v_max, w.u_max, w.stale_cycles]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -323,6 +323,7 @@ class HilConfig:
     node_id: int = 5  # cia402: the emulated drive's node id
     node_command: str = "run"  # the controller node's subcommand ("identify": issue 17)
     node_args: tuple[str, ...] = ()  # extra options of that subcommand
+    c_cycle: bool = False  # the controller runs the C frame layer (run --c-cycle)
 
     def __post_init__(self) -> None:
         rate = self.scenario.rate_hz
@@ -338,6 +339,16 @@ class HilConfig:
                     raise ValueError(f"--drive cia402 injects only {', '.join(CIA402_FAULTS)}"
                                      f", not {', '.join(bad)}")
             self.limits.check(wire_of(self.scaling))
+        if self.c_cycle:
+            s = self.scenario
+            for ok, need in ((self.drive == "friction-hil", "--drive friction-hil"),
+                             (self.mode == "lockstep", "--mode lockstep"),
+                             (s.controller == "adaptive" and s.arith == "fixed",
+                              "--controller adaptive --arith fixed"),
+                             (self.node_command == "run", "the run node")):
+                if not ok:
+                    raise ValueError(f"--c-cycle needs {need} (the firmware's frame layer "
+                                     "in lockstep)")
         if rate > MAX_LOOP_RATE_HZ:
             raise ValueError(f"--rate {rate:g} Hz is above {MAX_LOOP_RATE_HZ:g} Hz, what the "
                              "node loops and the bus can carry (controller.bus.schedule)")
@@ -417,6 +428,8 @@ def controller_args(cfg: HilConfig, startup_s: float | None = None) -> list[str]
         args += ["--lockstep", "--lockstep-timeout", repr(cfg.lockstep_timeout)]
     if cfg.drive == "cia402":
         args += ["--drive", "cia402", "--node-id", str(cfg.node_id)]
+    if cfg.c_cycle:
+        args.append("--c-cycle")
     for tick, us in cfg.overruns:
         args += ["--overrun", f"{tick}:{us}"]
     return args

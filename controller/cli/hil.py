@@ -87,6 +87,10 @@ def add_hil_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--overrun", action="append", default=[], metavar="TICK:US",
                    help="timing fault: the controller busy-waits US microseconds before "
                         "answering TICK (repeatable)")
+    g.add_argument("--c-cycle", action="store_true",
+                   help="lockstep, --controller adaptive --arith fixed: the controller "
+                        "hands every frame to the firmware's C frame layer (fc_cycle) and "
+                        "sends what it returns (python -m controller run --c-cycle)")
 
 
 def config_from_args(args: argparse.Namespace) -> HilConfig:
@@ -99,7 +103,7 @@ def config_from_args(args: argparse.Namespace) -> HilConfig:
                          args.cmd_timeout_cycles, limits, args.spin_us, args.timeout,
                          args.pin_cpus, args.rt_priority, args.start_delay, args.plot,
                          overruns=overruns, sentinel=args.sentinel, drive=args.drive,
-                         node_id=args.node_id)
+                         node_id=args.node_id, c_cycle=args.c_cycle)
     except ValueError as exc:
         raise CliError(str(exc)) from None
 

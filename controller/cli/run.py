@@ -75,6 +75,11 @@ def add_run_arguments(run: argparse.ArgumentParser) -> None:
                    help="cia402: the drive's EDS (default: this project's emulated drive)")
     g.add_argument("--fault-reset", action="store_true", default=None,
                    help="cia402: reset a drive that is in FAULT (else the run refuses)")
+    g.add_argument("--c-cycle", action="store_true",
+                   help="friction-hil, --arith fixed, --lockstep: every received frame "
+                        "goes to the firmware's C frame layer (firmware_ref/fc_cycle.c, "
+                        "built with make) and exactly the frames it returns are sent; the "
+                        "node records and cross-checks its results")
     s = run.add_argument_group("safety")
     s.add_argument("--stale-cycles", type=int, metavar="CYCLES",
                    help="latch a fault after this many periods without valid feedback "
@@ -177,6 +182,8 @@ def cmd_run(args: argparse.Namespace, make_law: Any = None) -> int:
         for flag, value in (("--node-id", a.node_id), ("--eds", a.eds)):
             if value is not None:
                 raise CliError(f"{flag} is for --drive cia402 (this run uses {a.drive})")
+    if a.c_cycle:
+        check_c_cycle(a, make_law)
     try:
         wire = {}
         if a.drive == "cia402":  # the limits against what CST's objects carry
@@ -207,13 +214,19 @@ def cmd_run(args: argparse.Namespace, make_law: Any = None) -> int:
         else:  # the task starts where the axis stands, in the room the window has
             cfg = dataclasses.replace(cfg, relative_start=True,
                                       extent=task_room(spec, duration, limits, a))
+        parts = None  # bus -> (drive, law): the C frame layer brings both
+        if a.c_cycle:
+            parts = c_cycle_node(cfg, period_ns)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     try:
         bus = bus_from_args(a)
     except TransportError as exc:
         raise CliError(str(exc)) from None
-    node = ControllerNode(bus, cfg, drive_factory(bus) if drive_factory else None, law)
+    drive = drive_factory(bus) if drive_factory else None
+    if parts is not None:
+        drive, law = parts(bus)
+    node = ControllerNode(bus, cfg, drive, law)
 
     def rearm() -> None:
         node.rearm_requested = True
@@ -227,6 +240,41 @@ def cmd_run(args: argparse.Namespace, make_law: Any = None) -> int:
         raise CliError(str(exc)) from None
     print(closing_line(node, rc), file=sys.stderr)
     return rc
+
+
+def check_c_cycle(a: argparse.Namespace, make_law: Any) -> None:
+    """--c-cycle runs the firmware's frame layer: this project's frames, its fixed-point
+    step, lockstep (fc_cycle counts time in calls; the drive waits for every answer)."""
+    if make_law is not None:
+        raise CliError("--c-cycle is for python -m controller run (the C cycle runs the "
+                       "adaptive step, not an identification)")
+    for ok, need in ((a.drive == "friction-hil", f"--drive friction-hil, not {a.drive}"),
+                     (a.arith == "fixed" and a.controller == "adaptive",
+                      "--controller adaptive --arith fixed (the firmware step)"),
+                     (a.lockstep, "--lockstep (fc_cycle counts time in calls: one a frame)")):
+        if not ok:
+            raise CliError(f"--c-cycle needs {need}")
+
+
+def c_cycle_node(cfg: NodeConfig, period_ns: int) -> Any:
+    """The drive factory of a node on the C frame layer (libfc.so built by make): the
+    drive and its law (`CCycleLaw`, the node's view of the C step's results)."""
+    from controller.drives.own_c import CCycleDrive, CCycleLaw
+    from controller.fixed.c_cycle import CCycleLib
+
+    try:
+        lib = CCycleLib()
+    except (OSError, RuntimeError) as exc:
+        lines = str(exc).strip().splitlines() or [type(exc).__name__]
+        raise CliError(f"--c-cycle: cannot build or load firmware_ref's libfc.so: "
+                       f"{lines[0]}") from None
+
+    def factory(bus: Any) -> tuple[Any, Any]:
+        drive = CCycleDrive(bus, cfg.spec, period_ns, cfg.limits, cfg.relative_start,
+                            cfg.extent, lib)
+        return drive, CCycleLaw(cfg.spec, drive)
+
+    return factory
 
 
 UNBOUNDED_S = 600.0  # a run without --duration: the task's room over this long

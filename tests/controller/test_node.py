@@ -30,7 +30,8 @@ print(json.dumps({"rc": rc, "loaded": sorted(m for m in sys.modules
 """.replace("HEAVY", repr(HEAVY))
 
 
-@pytest.mark.parametrize("extra", [[], ["--arith", "fixed", "--pe", "0.01@2"]])
+@pytest.mark.parametrize("extra", [[], ["--arith", "fixed", "--pe", "0.01@2"],
+                                   ["--arith", "fixed", "--lockstep", "--c-cycle"]])
 def test_the_node_entry_point_loads_no_plant_scipy_or_matplotlib(extra: list[str]) -> None:
     """``python -m controller run`` in a fresh interpreter, until it exits idle: none of
     the plant emulator, scipy or matplotlib is in sys.modules. (It exits 1, "ran but

@@ -18,19 +18,11 @@ from hypothesis import strategies as st
 
 from controller.bus import crc, frames
 from controller.bus.receiver import Receiver
+from controller.drives.own_c import to_c
+from controller.fixed.c_cycle import REF_FN, VERDICTS, CCycleLib, CFrame, CRx, CRxInfo, limit_words
 from controller.fixed.c_step import FIRMWARE_DIR, CStep, build
 from controller.fixed.vectors import parse_vectors
 from controller.node import Limits
-from tests.firmware_ref.c_cycle import (
-    REF_FN,
-    VERDICTS,
-    CCycleLib,
-    CFrame,
-    CRx,
-    CRxInfo,
-    c_limits,
-    to_c,
-)
 
 OWN = {frames.FORCE_CMD_ID, frames.CTRL_STATUS_ID, frames.TELEMETRY_ID}
 IDS = [frames.FEEDBACK_ID, frames.DRIVE_STATUS_ID, *sorted(OWN)]
@@ -294,7 +286,8 @@ def test_stale_feedback_latches_after_stale_cycles_periods(cyc: CCycleLib,
     returns and a CTRL_STATUS every 10 periods while it does not."""
     golden = parse_vectors(sorted((FIRMWARE_DIR / "vectors").glob("*.csv"))[0].read_text())
     params = cyc.step.params(golden.params)
-    lim = c_limits(Limits(), stale_cycles=10)
+    d = Limits()
+    lim = limit_words(d.x_min, d.x_max, d.v_max, d.force, stale_cycles=10)
     mem = ctypes.create_string_buffer(cyc.cycle_size)
     cyc.lib.fc_cycle_init(mem, ctypes.byref(params), ctypes.byref(lim))
     ref = REF_FN(lambda user, tick, inp: None)  # nominal reference 0 (words preset 0)
