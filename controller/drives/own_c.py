@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import time
+from typing import Protocol
 
 import can
 
@@ -49,6 +50,15 @@ log = logging.getLogger("controller")
 LOG_LIMIT = 20  # rejections logged per reason (then counted only)
 _NAMES = {frames.FORCE_CMD_ID: "FORCE_CMD", frames.CTRL_STATUS_ID: "CTRL_STATUS",
           frames.TELEMETRY_ID: "CTRL_TELEMETRY"}
+
+
+class HardLimits(Protocol):
+    """The node's hard limits (`controller.node.Limits`): N, m, m, m/s."""
+
+    force: float
+    x_min: float
+    x_max: float
+    v_max: float
 
 
 class CycleMismatch(RuntimeError):
@@ -85,7 +95,7 @@ class CCycleDrive:
     rearm_hint = OwnDrive.rearm_hint
     session_over = False
 
-    def __init__(self, bus: can.BusABC, spec: ControlSpec, period_ns: int, limits: object,
+    def __init__(self, bus: can.BusABC, spec: ControlSpec, period_ns: int, limits: HardLimits,
                  relative_start: bool = False,
                  extent: tuple[float, float] | None = None,
                  lib: CCycleLib | None = None) -> None:
@@ -94,10 +104,8 @@ class CCycleDrive:
                              "--arith fixed")
         self.bus, self.spec, self.period_ns = bus, spec, period_ns
         self.lib = lib if lib is not None else CCycleLib()
-        lim = limits
-        self.limits = lim
-        self.words = limit_words(lim.x_min, lim.x_max, lim.v_max,  # type: ignore[attr-defined]
-                                 lim.force, NO_STALE_PERIODS)  # type: ignore[attr-defined]
+        self.limits = lim = limits
+        self.words = limit_words(lim.x_min, lim.x_max, lim.v_max, lim.force, NO_STALE_PERIODS)
         self.relative_start, self.extent = relative_start, extent
         self.reference = spec.reference()
         self.fixed = build_controller(spec).fixed  # type: ignore[attr-defined]
@@ -140,11 +148,11 @@ class CCycleDrive:
             self.origin_word = FX.to_raw(x)
         lim = self.limits
         origin = x if self.relative_start else 0.0
-        if (self.extent is None or not lim.x_min <= x <= lim.x_max  # type: ignore[attr-defined]
-                or abs(fb.velocity) > lim.v_max):  # type: ignore[attr-defined]
+        if self.extent is None or not lim.x_min <= x <= lim.x_max or abs(fb.velocity) > \
+                lim.v_max:
             return  # C latches those limits itself
         lo, hi = origin + self.extent[0], origin + self.extent[1]
-        if lo < lim.x_min or hi > lim.x_max:  # type: ignore[attr-defined]
+        if lo < lim.x_min or hi > lim.x_max:
             self._send_all(self.cycle.latch(frames.Fault.LIMIT_POSITION.value))
 
     # ---------------------------------------------------------------- sending
@@ -191,6 +199,7 @@ class CCycleDrive:
         self.clock.to_mono_ns(time.time())
 
     def open(self) -> Sample | None:
+        log.info("controller: every frame goes through fc_cycle (%s)", self.lib.step.path)
         return None  # the drive runs by itself; its first FEEDBACK starts the loop
 
     def on_frame(self, msg: can.Message, rx_ns: int) -> Sample | None:
@@ -207,10 +216,10 @@ class CCycleDrive:
             return None
         if msg.arbitration_id != frames.FEEDBACK_ID:  # DRIVE_STATUS
             if c.latched and not latched:  # the drive stopped or faulted: C latched
-                fr = frames.decode_can(msg)
-                self.peer_fault = (f"the drive reports {fr.mode.name} (faults "  # type: ignore[union-attr]
-                                   f"{fr.faults}) at the drive's 8-bit frame tick "  # type: ignore[union-attr]
-                                   f"{fr.tick}")  # type: ignore[union-attr]
+                st = frames.decode_can(msg)
+                assert isinstance(st, frames.Status)
+                self.peer_fault = (f"the drive reports {st.mode.name} (faults {st.faults}) "
+                                   f"at the drive's 8-bit frame tick {st.tick}")
             self._send_all(sent)
             return None
         fb = frames.decode_can(msg)
@@ -305,8 +314,10 @@ class CCycleDrive:
         if self.tx_errors > errors:
             log.error("controller: could not send the final zero force")
             return
-        log.info("controller: fc_cycle sent zero force for tick %d and SAFE_STOP before "
-                 "exiting", frames.decode(sent[0].id, bytes(sent[0].data)).tick)  # type: ignore[union-attr]
+        cmd = frames.decode(sent[0].id, bytes(sent[0].data))
+        assert isinstance(cmd, frames.ForceCommand)
+        log.info("controller: fc_cycle sent zero force for tick %d (8-bit) and SAFE_STOP "
+                 "before exiting", cmd.tick)
 
     def invalid_note(self) -> str:
         if not self.invalid_streak:

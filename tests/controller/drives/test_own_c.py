@@ -151,3 +151,65 @@ def test_a_disagreement_ends_the_cycle(lib: CCycleLib) -> None:
         with pytest.raises(CycleMismatch, match="tick 135"):
             for m in msgs:
                 node.on_message(m, now_ns())
+
+
+def _feedback(k: int) -> can.Message:
+    fb = frames.encode_feedback(frames.Feedback(0.001 * k, 0.01 * (k % 7), k))
+    return can.Message(arbitration_id=fb.arbitration_id, data=fb.data, is_extended_id=False)
+
+
+def stale_rearm_run(lib: CCycleLib | None) -> dict:
+    """Twenty FEEDBACKs, the node's window of silence passes (stale), a re-arm, twenty
+    more; frames, rows, fault events. (C: then its heartbeat while latched and silent.)"""
+    case = CASES["sine_velocity_limit"]
+    spec = ControlSpec(case.task, "adaptive", 1000.0, case.pe, ControllerParams(), "fixed")
+    cfg = NodeConfig(spec, limits=CASES["sine_injected_peer_fault"].limits,
+                     wall_clock_ticks=False, lockstep_timeout=0.5)
+    channel = f"own_c_{uuid.uuid4().hex}"
+    with can.Bus(interface="virtual", channel=channel) as bus, \
+            can.Bus(interface="virtual", channel=channel) as tap:
+        drive = law = None
+        if lib is not None:
+            drive = CCycleDrive(bus, spec, 1_000_000, cfg.limits, False, None, lib)
+            law = CCycleLaw(spec, drive)
+        node = ControllerNode(bus, cfg, drive, law)
+        for k in range(20):
+            node.on_message(_feedback(k), now_ns())
+        node._check_stale(node.last_valid_ns + 600_000_000)  # 0.6 s silent > 0.5 s
+        latched = node.latched
+        node.rearm()
+        for k in range(20, 40):
+            node.on_message(_feedback(k), now_ns())
+        sent = []
+        while (m := tap.recv(0.0)) is not None:
+            sent.append((m.arbitration_id, bytes(m.data)))
+        faults = [(e.tick, e.fault) for e in node.fault_events]
+        beats = []
+        if lib is not None:  # latched again, then silent: C's CTRL_STATUS heartbeat
+            t = node.last_valid_ns + 600_000_000
+            node._on_timer(t)
+            for i in range(1, 45):
+                node._on_timer(t + i * 1_000_000)
+            while (m := tap.recv(0.0)) is not None:
+                beats.append(frames.decode(m.arbitration_id, bytes(m.data)))
+    rows = [tuple(struct.pack("<d", float(x)) for i, x in enumerate(r)
+                  if node.columns[i] not in WALL_CLOCK) for r in node.rows]
+    return {"sent": sent, "rows": rows[:40], "latched": latched, "beats": beats,
+            "faults": faults}
+
+
+def test_c_node_latches_on_the_nodes_window_and_rearms_as_python(lib: CCycleLib) -> None:
+    """Lockstep silence is the node's to measure: its stale latch latches C
+    (fc_cycle_latch: CTRL_STATUS FAULT at once), a re-arm (SIGUSR1) starts the C step
+    afresh; the frames and rows are the Python node's. Latched and silent, C's heartbeat
+    sends CTRL_STATUS every 10 periods of the node's timer."""
+    py, c = stale_rearm_run(None), stale_rearm_run(lib)
+    assert py["latched"] == c["latched"] == frames.Fault.FEEDBACK_STALE
+    assert c["faults"] == py["faults"] == [(19, "FEEDBACK_STALE")]
+    assert c["rows"] == py["rows"] and len(c["rows"]) == 40
+    assert c["sent"] == py["sent"], first_difference(c, py)
+    status = [frames.decode(i, d) for i, d in py["sent"] if i == frames.CTRL_STATUS_ID]
+    assert any(s.mode is frames.Mode.FAULT for s in status)  # type: ignore[union-attr]
+    beats = c["beats"]
+    assert beats[0].mode is frames.Mode.FAULT and beats[0].faults & frames.Fault.FEEDBACK_STALE
+    assert 3 <= len(beats) <= 5 and all(isinstance(b, frames.Status) for b in beats), beats
