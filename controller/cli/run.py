@@ -76,7 +76,8 @@ def add_run_arguments(run: argparse.ArgumentParser) -> None:
     g.add_argument("--fault-reset", action="store_true", default=None,
                    help="cia402: reset a drive that is in FAULT (else the run refuses)")
     g.add_argument("--c-cycle", action="store_true",
-                   help="friction-hil, --arith fixed, --lockstep: every received frame "
+                   help="friction-hil, --controller adaptive --arith fixed, --lockstep: "
+                        "every received frame "
                         "goes to the firmware's C frame layer (firmware_ref/fc_cycle.c, "
                         "built with make) and exactly the frames it returns are sent; the "
                         "node records and cross-checks its results")
