@@ -121,3 +121,36 @@ class ControllerKiller:
     def join(self) -> list[float]:
         self._thread.join(10)
         return self.killed_at
+
+
+def explain_misses(out: Path, ticks: list[int] | tuple[int, ...], rate_hz: float,
+                   most: int = 5) -> str:
+    """What the records say about the late ticks (for a failing timing test's message):
+    per tick, in ms from its due instant t_k, when the drive woke, when the command of the
+    tick came back (the drive's cmd_rx of the next row), the controller's receive and
+    send, and the sentinels' gaps within [t_k - P, t_k + 2 P]."""
+    from controller.bench.stall_sentinel import read_gaps
+    from controller.bench.hil import read_record
+
+    drive = read_record(out / "drive.csv")
+    ctrl = read_record(out / "controller.csv")
+    period = 1e9 / rate_hz
+    gaps = {p.name: read_gaps(p) for p in sorted(out.glob("sentinel-cpu*.csv"))}
+    due = (drive["wake_ns"] - drive["lateness_ns"]).astype(np.int64)
+    row_of = {int(k): i for i, k in enumerate(ctrl["tick"])}
+    lines = [f"period {period / 1e6:g} ms; times in ms from the tick's due instant"]
+    for k in list(ticks)[:most]:
+        t0 = int(due[k])
+
+        def ms(ns: float, t0: int = t0) -> str:
+            return f"{(ns - t0) / 1e6:+.1f}" if ns > 0 else "-"
+
+        nxt = drive["cmd_rx_ns"][k + 1] if k + 1 < len(due) else -1
+        i = row_of.get(k)
+        c = f"controller rx {ms(ctrl['rx_ns'][i])} tx {ms(ctrl['tx_ns'][i])}" if i is not None \
+            else "controller has no row"
+        near = [f"{name[9:-4]} {ms(a)}..{ms(b)}" for name, g in gaps.items() for a, b in g
+                if b > t0 - period and a < t0 + 2 * period]
+        lines.append(f"tick {k}: drive woke {ms(drive['wake_ns'][k])}, cmd_rx {ms(nxt)}; {c}; "
+                     f"gaps {near or 'none'}")
+    return "\n".join(lines)

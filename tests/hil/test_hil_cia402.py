@@ -28,6 +28,7 @@ from hil_helpers import (
     ControllerKiller,
     alive_pids_mentioning,
     differing_columns,
+    explain_misses,
     missing_from_log,
     read_log,
     scenario,
@@ -137,7 +138,8 @@ def test_realtime_misses_within_budget_and_the_replay_is_bit_exact(realtime) -> 
         assert a.available, a.reason
     assert len(a.loop) + len(a.platform) == res.summary.deadline_misses
     assert len(a.platform) <= PLATFORM_LIMIT * n, f"platform stalled {len(a.platform)} cycles"
-    assert len(a.loop) <= MISS_BUDGET * n, a.loop
+    assert len(a.loop) <= MISS_BUDGET * n, (
+        f"{a.loop}\n{explain_misses(realtime['out'], a.loop, s.rate_hz)}")
     drive = json.loads((realtime["out"] / "drive.json").read_text())
     assert drive["faults"] == 0 and drive["end_reason"].startswith("the master ended"), drive
     applied = [int(k) for k in res.drive["cmd_tick"]]

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hil_helpers import REPORT, differing_columns, read_log, scenario
+from hil_helpers import REPORT, differing_columns, explain_misses, read_log, scenario
 from scipy import signal
 
 from controller.bench.closed_loop import Trace, WireModel
@@ -123,7 +123,8 @@ def test_deadline_misses_within_budget(run) -> None:
     assert a["loop_misses"] + a["platform_misses"] == m["deadline_misses"]
     assert a["platform_misses"] <= PLATFORM_LIMIT * CYCLES, (
         f"the platform stalled {a['platform_misses']} of {CYCLES} cycles: no timing measured")
-    assert a["loop_misses"] <= math.floor(MISS_BUDGET * CYCLES), a["loop_ticks"]
+    assert a["loop_misses"] <= math.floor(MISS_BUDGET * CYCLES), (
+        f"{a['loop_ticks']}\n{explain_misses(run['out'], a['loop_ticks'], m['rate_hz'])}")
 
 
 @pytest.fixture(scope="module")
