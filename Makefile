@@ -29,8 +29,8 @@ baselines: $(STAMP)
 # Host suite (one test file per worker, a worker per core), then the HIL suite on a real
 # vcan0 (natively, or in the QEMU guest).
 test: $(STAMP)
-	$(PY) -m pytest -q -n auto --dist loadfile
-	tools/run_hil_tests.sh -q
+	$(PY) -m pytest -q -n auto --dist loadfile --durations=20
+	tools/run_hil_tests.sh -q --durations=10
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_plant.py
