@@ -317,8 +317,18 @@ def test_command_timeout_gives_latched_safe_torque_off(hil_env, tmp_path) -> Non
     o = run_node(hil_env, tmp_path, "drive", drive_args(hil_env, ticks, n), go)
     sto = o.summary["sto"]
     assert sto is not None and sto["reason"] == "cmd_timeout"
-    assert sto["tick"] == silent_from + n - 1, sto
-    assert "SAFE TORQUE OFF at tick 64: no valid FORCE_CMD for 5 cycles" in o.log
+    # real time: the fake controller (this process, SCHED_OTHER) answers in time on a quiet
+    # machine, and the timeout is at silent_from + n - 1; on a loaded one it may miss n
+    # periods in a row earlier (CI: ticks 35..39), and the drive is right to time out there.
+    # Either way the rule holds on the drive's record: n cycles with no new command (the
+    # applied one held), then the safe stop.
+    t = sto["tick"]
+    assert n <= t <= silent_from + n - 1, sto
+    cmd = dict(zip(o.record["tick"].astype(int), o.record["cmd_tick"].astype(int),
+                   strict=True))
+    assert all(cmd[k] == cmd[t - n] for k in range(t - n + 1, t)), \
+        [cmd[k] for k in range(t - n, t + 1)]
+    assert f"SAFE TORQUE OFF at tick {t}: no valid FORCE_CMD for {n} cycles" in o.log
     assert "re-armed at tick" in o.log
     u = dict(zip(o.record["tick"].astype(int), o.record["u_applied"], strict=True))
     assert all(u[k] == 0.0 for k in range(sto["tick"], rearm_at))  # stays off (latched)
