@@ -71,6 +71,7 @@ from controller.bench.summary import (
     HilInfo,
     HilSummary,
     PlatformStalls,
+    RealtimeInfo,
 )
 from controller.bus.busload import bus_load, mean_bits_per_cycle
 from controller.bus.cia402 import AxisScaling
@@ -89,6 +90,7 @@ from controller.drives.canopen_setup import Cia402Settings
 from controller.drives.cia402 import wire_of
 from controller.fixed.registry import build_controller
 from controller.node import BASE_COLUMNS, RESYNC_PERIODS, ControllerSummary, Limits
+from controller.runtime import realtime
 from controller.runtime.process import die_with_parent
 from controller.runtime.records import (
     from_jsonable,
@@ -308,7 +310,7 @@ class HilConfig:
     spin_us: float | None = None  # None: 200 us with >= 2 CPUs, else 0 (sleep only)
     timeout: float | None = None  # wall seconds for the run (None: from the duration)
     pin_cpus: bool = False  # drive on the last CPU, controller on the first
-    rt_priority: int = 0  # SCHED_FIFO priority of both nodes (root; 0: normal scheduling)
+    rt_priority: int | None = None  # both nodes' SCHED_FIFO (None: auto, 0: normal; realtime)
     start_delay: float = 0.5  # s from the drive's start to tick 0 (real time)
     plot: bool = True
     log_frames: bool = True
@@ -316,7 +318,7 @@ class HilConfig:
     inject_count: int = 20  # per class
     inject_rate: float = 20.0  # injections per second
     overruns: tuple[tuple[int, int], ...] = ()  # (tick, us): controller busy-waits (tests)
-    sentinel: bool = False  # real time: stall sentinels attribute misses (root; they cost)
+    sentinel: bool = True  # real time: stall sentinels attribute misses (root; they cost)
     startup_timeout: float = STARTUP_S  # s for a node to be ready (at least; `Session`)
     lockstep_timeout: float = LOCKSTEP_WINDOW_S  # lockstep: every node's wall-clock window
     drive: DriveProfile = "friction-hil"  # the profile both nodes speak
@@ -339,6 +341,9 @@ class HilConfig:
                     raise ValueError(f"--drive cia402 injects only {', '.join(CIA402_FAULTS)}"
                                      f", not {', '.join(bad)}")
             self.limits.check(wire_of(self.scaling))
+        if self.rt_priority is not None and not 0 <= self.rt_priority <= realtime.MAX_PRIORITY:
+            raise ValueError(f"--rt-priority must be auto or 0..{realtime.MAX_PRIORITY}, got "
+                             f"{self.rt_priority!r}")
         if self.c_cycle:
             s = self.scenario
             for ok, need in ((self.drive == "friction-hil", "--drive friction-hil"),
@@ -456,11 +461,13 @@ def sentinel_plan(cfg: HilConfig) -> tuple[list[int], str]:
     if cfg.mode != "realtime":
         return [], "lockstep: no deadlines"
     if not cfg.sentinel:
-        return [], "no stall sentinels (--sentinel)"
-    if os.geteuid() != 0:
-        return [], "not root: a sentinel cannot outrank the nodes (SCHED_FIFO)"
-    if cfg.rt_priority >= PRIORITY:
-        return [], f"nodes at SCHED_FIFO {cfg.rt_priority}: no priority above them"
+        return [], "no stall sentinels (--no-sentinel)"
+    top = realtime.plan(PRIORITY, False, realtime.Privileges.of_process())
+    if top.priority != PRIORITY:
+        return [], f"a sentinel cannot outrank the nodes ({top.why_not_fifo})"
+    nodes = realtime.DEFAULT_PRIORITY if cfg.rt_priority is None else cfg.rt_priority
+    if nodes >= PRIORITY:
+        return [], f"nodes at SCHED_FIFO {nodes}: no priority above them"
     n_cpu = os.cpu_count() or 1
     cpus = sorted({0, n_cpu - 1}) if cfg.pin_cpus and n_cpu > 1 else sorted(
         os.sched_getaffinity(0))
@@ -666,7 +673,7 @@ def _run_nodes(cfg: HilConfig, out: Path, notice: Callable[[str], object],
             notice(f"friction-hil hil: {sess.setup.notice}")
         pin_c = ["--cpu", "0"] if cfg.pin_cpus and n_cpu > 1 else []
         pin_d = ["--cpu", str(n_cpu - 1)] if cfg.pin_cpus and n_cpu > 1 else []
-        if cfg.rt_priority:
+        if cfg.rt_priority is not None:  # else auto: each node decides what it may
             pin_c += ["--rt-priority", str(cfg.rt_priority)]
             pin_d += ["--rt-priority", str(cfg.rt_priority)]
         sentinel = SentinelConfig.for_rate(cfg.scenario.rate_hz)
@@ -880,6 +887,12 @@ def collect(cfg: HilConfig, out: Path, setup: BusSetup, wall: float,
                              or stopped) else "ok",
         exit_codes=dict(codes or {}),
         record_errors=stopped,
+        realtime=RealtimeInfo(
+            n, misses, misses / n, len(attribution.loop) if attribution.available else None,
+            len(attribution.platform) if attribution.available else None,
+            stalls.intervals if stalls.available else None,
+            stalls.ms_total if stalls.available else None, attribution.reason,
+            c_sum.realtime if c_sum else None, d_sum.realtime),
     )
     write_results(trace, summary, out)
     return HilResult(trace, summary, out, drive, ctrl)

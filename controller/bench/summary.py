@@ -16,6 +16,7 @@ from controller.bus.receiver import RxStats
 from controller.law.params import ControllerParams
 from controller.law.reference import Tone
 from controller.node import FaultEvent
+from controller.runtime.realtime import Realtime
 from controller.runtime.records import jsonable
 from controller.runtime.timing import LatencyStats
 from plant_emulator.node import StoEvent
@@ -148,6 +149,48 @@ class BusLoad:
 
 
 @dataclass(frozen=True)
+class RealtimeInfo:
+    """A run's misses next to the platform's over the same window (the stall sentinels':
+    `platform_gaps` intervals, `platform_gap_ms` in all, when every watched CPU was
+    stalled at once), and how each node was scheduled (`Realtime`: policy, priority,
+    memory locked, what was asked and why it was not got). The split is None when no
+    sentinel ran (`why_not_attributed`)."""
+
+    cycles: int
+    misses: int
+    miss_fraction: float
+    loop_misses: int | None
+    platform_misses: int | None
+    platform_gaps: int | None
+    platform_gap_ms: float | None
+    why_not_attributed: str
+    controller: Realtime | None
+    drive: Realtime | None
+
+    def text(self) -> str:
+        """``misses N of M (x %): L by the loop, P in platform stalls; the platform: G
+        gaps over T ms`` (or why the misses are not split)."""
+        head = f"misses {self.misses} of {self.cycles} ({100 * self.miss_fraction:.3f} %)"
+        if self.loop_misses is None:
+            return f"{head}: not split into loop and platform ({self.why_not_attributed})"
+        return (f"{head}: {self.loop_misses} by the loop, {self.platform_misses} in "
+                f"platform stalls; the platform: {self.platform_gaps} gaps over "
+                f"{self.platform_gap_ms:.1f} ms")
+
+    def scheduling_text(self) -> str:
+        """``nodes: controller SCHED_FIFO 10, memory locked; drive ...`` (what was asked
+        and why not, where a node did not get it)."""
+        parts = []
+        for name in ("controller", "drive"):
+            rt: Realtime | None = getattr(self, name)
+            if rt is None:
+                parts.append(f"{name} not reported")
+                continue
+            parts.append(f"{name} {rt.got()}")
+        return "nodes: " + "; ".join(parts)
+
+
+@dataclass(frozen=True)
 class HilSummary:
     """What ``friction-hil hil`` reports: the run's figures as `RunSummary` has them, then
     the harness' (deadline misses and their attribution, latencies, frames, faults, CPU,
@@ -171,6 +214,7 @@ class HilSummary:
     status: str = "ok"  # "ok", or "faulted": a node latched a fault or went to safe stop
     exit_codes: dict[str, int] = field(default_factory=dict)  # of the nodes
     record_errors: dict[str, str] = field(default_factory=dict)  # node -> ENOSPC ... FILE
+    realtime: RealtimeInfo | None = None  # the misses beside the platform's; scheduling
 
     @property
     def faulted(self) -> bool:

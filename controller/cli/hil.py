@@ -25,6 +25,7 @@ from controller.cli.errors import (
 from controller.cli.progress import add_progress_argument, progress_for
 from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
 from controller.node import Limits, parse_overrun
+from controller.runtime.realtime import DEFAULT_PRIORITY, priority_arg
 from controller.runtime.records import json_text
 
 
@@ -72,18 +73,24 @@ def add_hil_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--spin-us", type=float, default=None, metavar="US",
                    help="drive polls this long before each tick (default 200, 0 on 1 CPU)")
     g.add_argument("--pin-cpus", action="store_true", help="pin drive and controller to CPUs")
-    g.add_argument("--rt-priority", type=int, default=0, metavar="P",
-                   help="SCHED_FIFO priority of both nodes (root; default 0: normal)")
+    g.add_argument("--rt-priority", type=priority_arg, default=None, metavar="auto|P",
+                   help=f"both nodes: auto (default): SCHED_FIFO {DEFAULT_PRIORITY} and "
+                        "locked memory where this user may (root or CAP_SYS_NICE / "
+                        "RLIMIT_RTPRIO, CAP_IPC_LOCK / RLIMIT_MEMLOCK), in real time only, "
+                        "else normal scheduling and one line each why; P: SCHED_FIFO P; 0: "
+                        "normal scheduling")
     g.add_argument("--start-delay", type=float, default=0.5, metavar="S",
                    help="real time: from the drive's start to tick 0, 0..60 s (default 0.5)")
     g.add_argument("--timeout", type=float, default=None, metavar="S",
                    help="wall-clock limit of the run (default: from the duration)")
     g.add_argument("--no-plot", dest="plot", action="store_false", help="skip trace.png")
     add_progress_argument(g)  # type: ignore[arg-type]
-    g.add_argument("--sentinel", action="store_true",
-                   help="real time, root: stall sentinels (SCHED_FIFO 99, one per CPU) split "
-                        "the misses into loop and platform ones; their wake-ups perturb a "
-                        "1 kHz loop (about 2x the misses here)")
+    g.add_argument("--sentinel", action=argparse.BooleanOptionalAction, default=True,
+                   help="real time (default on where SCHED_FIFO 99 is allowed): stall "
+                        "sentinels (SCHED_FIFO 99, one per CPU, a wake-up every 2-5 ms) "
+                        "measure the platform beside the run and split the misses into "
+                        "loop and platform ones; --no-sentinel: not measured (their "
+                        "wake-ups perturb a 1 kHz loop a little)")
     g.add_argument("--overrun", action="append", default=[], metavar="TICK:US",
                    help="timing fault: the controller busy-waits US microseconds before "
                         "answering TICK (repeatable)")
@@ -132,9 +139,9 @@ def format_hil(m: HilSummary, upto_fault: tuple[float, float] | None = None,
         errors = ("" if upto_fault is None else
                   f"up to the fault (0 to {k / m.run.rate_hz:.3f} s): max |e| "
                   f"{100 * upto_fault[0]:.3f} cm, rms {100 * upto_fault[1]:.3f} cm\n")
-    return (head + f", {m.deadline_misses} deadline misses{_attribution_text(m)}\n"
+    return (head + f", {m.deadline_misses} deadline misses\n"
             f"turnaround us p50 {t.p50:.0f} p99 {t.p99:.0f} p99.9 {t.p99_9:.0f} "
-            f"max {t.max:.0f}\n" + errors + format_faults(m.faults))
+            f"max {t.max:.0f}\n" + errors + format_faults(m.faults) + realtime_text(m))
 
 
 def first_fault_tick(faults: FaultsInfo) -> int | None:
@@ -153,13 +160,13 @@ def errors_before(trace: Trace, k: int) -> tuple[float, float] | None:
     return float(np.max(np.abs(e))), math.sqrt(float(np.mean(e * e)))
 
 
-def _attribution_text(m: HilSummary) -> str:
-    a = m.miss_attribution
-    if not a.available:
+def realtime_text(m: HilSummary) -> str:
+    """A real-time run's closing lines: its misses next to the platform's over the same
+    window, and how the nodes were scheduled ("" in lockstep)."""
+    rt = m.realtime
+    if m.hil.mode != "realtime" or rt is None:
         return ""
-    st = m.platform_stalls
-    return (f" ({len(a.loop)} by the loop, {len(a.platform)} in platform stalls: "
-            f"{st.intervals} stalls, max {st.ms_max:.1f} ms)")
+    return f"\n{rt.text()}\n{rt.scheduling_text()}"
 
 
 def format_faults(faults: FaultsInfo) -> str:

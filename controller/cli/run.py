@@ -27,6 +27,7 @@ from controller.cli.nodes import PROG  # python -m controller, not friction-hil
 from controller.drives.base import DriveError
 from controller.node import ControllerNode, Limits, NodeConfig, parse_overrun
 from controller.runtime.process import run_node
+from controller.runtime.realtime import DEFAULT_PRIORITY, priority_arg
 from controller.runtime.records import OutputError
 from controller.runtime.timing import LOCKSTEP_WINDOW_S
 
@@ -115,7 +116,11 @@ def add_run_arguments(run: argparse.ArgumentParser) -> None:
     o.add_argument("--ready", type=Path, metavar="FILE", help="create FILE once listening")
     o.add_argument("--cpu", type=int, action="append", metavar="CPU",
                    help="pin to this CPU (repeatable)")
-    o.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority (root)")
+    o.add_argument("--rt-priority", type=priority_arg, default=None, metavar="auto|P",
+                   help="auto (default): SCHED_FIFO "
+                        f"{DEFAULT_PRIORITY} and locked memory where this user may, in real "
+                        "time (lockstep: normal scheduling), else one line says why not; "
+                        "P: SCHED_FIFO P; 0: normal scheduling")
     o.add_argument("--overrun", action="append", default=[], metavar="TICK:US",
                    help="timing fault for tests: busy-wait US microseconds before "
                         "answering TICK (repeatable)")
@@ -233,7 +238,8 @@ def cmd_run(args: argparse.Namespace, make_law: Any = None) -> int:
         node.rearm_requested = True
 
     try:
-        rc = run_node(node, bus, rearm, a.ready, a.log, a.summary, a.cpu, a.rt_priority)
+        rc = run_node(node, bus, rearm, a.ready, a.log, a.summary, a.cpu, a.rt_priority,
+                      a.lockstep, "controller")
     except DriveError as exc:
         print(f"{PROG} run: error: the drive could not be brought up: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -300,9 +306,17 @@ def task_room(spec: Any, duration: float | None, limits: Limits, a: argparse.Nam
 
 
 def closing_line(node: ControllerNode, rc: int) -> str:
-    """The run in one line: cycles, answers later than a period, faults, exit code."""
+    """The run in two lines: cycles, answers later than a period, faults, exit code; then
+    the node's wake-up lateness (the kernel's receive timestamp of each feedback to the
+    node holding it: what the platform gave the event-driven loop) and its scheduling."""
     s = node.summary()
     faults = "; ".join(f"{ev.fault} at tick {ev.tick}" for ev in s.fault_events)
-    return (f"{PROG} run: {s.cycles} cycles at {s.rate_hz:g} Hz, {node.late} answered later than "
-            f"a period (deadline misses), {s.behind} behind; "
+    head = (f"{PROG} run: {s.cycles} cycles at {s.rate_hz:g} Hz, {node.late} answered later "
+            f"than a period (deadline misses), {s.behind} behind; "
             f"{'faults: ' + faults if faults else 'no faults'}; exit {rc}")
+    q, rt = s.rx_queue_us, s.realtime
+    wake = (f"wake-up after the feedback us p50 {q.p50:.0f} p99 {q.p99:.0f} p99.9 "
+            f"{q.p99_9:.0f} max {q.max:.0f}" if q is not None and q.n else
+            "no feedback timed")
+    sched = rt.got() if rt is not None else "scheduling not tuned"
+    return f"{head}\n{PROG} run: {wake}; {sched}"

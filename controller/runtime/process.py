@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Protocol
 
+from controller.runtime import realtime
 from controller.runtime.records import OutputError, atomic_write_text, check_writable
 
 log = logging.getLogger(__name__)
@@ -61,19 +62,20 @@ class NodeLoop(Protocol):
     def exit_code(self) -> int: ...
 
 
-def tune_process(cpu: Sequence[int] | None = None, rt_priority: int = 0) -> None:
-    """Best effort: timer slack 1 ns, CPU affinity, SCHED_FIFO priority."""
+def tune_process(cpu: Sequence[int] | None = None, rt_priority: int | None = 0,
+                 lockstep: bool = False, who: str = "node") -> realtime.Realtime:
+    """Best effort: timer slack 1 ns, CPU affinity, then SCHED_FIFO and locked memory as
+    `controller.runtime.realtime` decides for `rt_priority` (None: auto) and the mode; one
+    log line says what was got (a warning when it is not what was asked, and why)."""
     set_timer_slack(1)
     if cpu:
         try:
             os.sched_setaffinity(0, set(cpu))
         except OSError as exc:
             log.warning("cannot set CPU affinity %s: %s", cpu, exc)
-    if rt_priority:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
-        except OSError as exc:
-            log.warning("cannot set SCHED_FIFO %d: %s", rt_priority, exc)
+    got = realtime.apply(realtime.plan(rt_priority, lockstep, realtime.Privileges.of_process()))
+    (log.warning if got.why else log.info)("%s", got.line(who))
+    return got
 
 
 def install_signal_handlers(on_rearm: Callable[[], None]) -> None:
@@ -91,18 +93,20 @@ def install_signal_handlers(on_rearm: Callable[[], None]) -> None:
 
 def run_node(node: NodeLoop, bus: Closable, on_rearm: Callable[[], None],
              ready: Path | None, record: Path | None, summary: Path | None,
-             cpu: Sequence[int] | None = None, rt_priority: int = 0) -> int:
-    """Tune, install signals, warm up, open the streamed record, announce readiness, run;
-    however the loop ends, finish the record and the summary and close the bus. Returns
-    the node's exit code (0: ran, 1: ran but faulted). `OutputError` (nothing has run,
-    the bus closed) if the record or the summary cannot be written."""
+             cpu: Sequence[int] | None = None, rt_priority: int | None = 0,
+             lockstep: bool = False, who: str = "node") -> int:
+    """Tune (`tune_process`: `rt_priority` None is auto), install signals, warm up, open
+    the streamed record, announce readiness, run; however the loop ends, finish the
+    record and the summary and close the bus. Returns the node's exit code (0: ran, 1:
+    ran but faulted). `OutputError` (nothing has run, the bus closed) if the record or
+    the summary cannot be written."""
     try:
         check_writable(record, "--log")
         check_writable(summary, "--summary")
     except OutputError:
         bus.shutdown()
         raise
-    tune_process(cpu, rt_priority)
+    tune_process(cpu, rt_priority, lockstep, who)
     install_signal_handlers(on_rearm)
     node.warm_up()
     try:

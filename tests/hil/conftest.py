@@ -108,7 +108,7 @@ class HilEnv:
     rt_priority: int  # SCHED_FIFO priority for the nodes (root), else 0
 
     def rt_args(self) -> list[str]:
-        return ["--rt-priority", str(self.rt_priority)] if self.rt_priority else []
+        return ["--rt-priority", str(self.rt_priority)]  # 0 explicitly: the default is auto
 
     @property
     def transport(self) -> str:
