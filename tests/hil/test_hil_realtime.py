@@ -31,7 +31,9 @@ the error, depend discontinuously on the force), hence the sliding task.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import json
 import math
 import os
@@ -48,6 +50,7 @@ from controller.bench.metrics import second_half, summarize
 from controller.bus.dbc import signal_format
 from controller.cli.hil import main_hil
 from controller.law.params import ControllerParams
+from controller.runtime import realtime
 
 # In the vcan0 guest too (marked vcan): the real-time run on SocketCAN, its kernel receive
 # timestamps and the deadline budget there. The overrun's accounting is the loop's own
@@ -129,16 +132,18 @@ def test_deadline_misses_within_budget(run) -> None:
 
 @pytest.fixture(scope="module")
 def overrun(hil_env, tmp_path_factory) -> dict:
-    """Negative control: the controller busy-waits 1.5 periods before answering one tick."""
+    """Negative control: the controller busy-waits 1.5 periods before answering one tick.
+    Run with the defaults (no --rt-priority, no --sentinel): auto scheduling, sentinels on."""
     out = tmp_path_factory.mktemp("overrun")
     us = round(1.5e6 / hil_env.rate_hz)
     argv = ["--task", "ramp", "--controller", "static", "--duration",
             repr(OVERRUN_CYCLES / hil_env.rate_hz), "--rate", repr(hil_env.rate_hz), "--mode",
-            "realtime", "--transport", hil_env.transport, "--out", str(out), "--json",
-            "--no-plot", "--sentinel", "--overrun", f"{OVERRUN_TICK}:{us}", *hil_env.rt_args()]
-    assert main_hil(argv) == 0
+            "realtime", "--transport", hil_env.transport, "--out", str(out),
+            "--no-plot", "--overrun", f"{OVERRUN_TICK}:{us}"]
+    with contextlib.redirect_stdout(io.StringIO()) as printed:
+        assert main_hil(argv) == 0
     return {"summary": json.loads((out / "summary.json").read_text()), "us": us,
-            "controller": read_record(out / "controller.csv")}
+            "controller": read_record(out / "controller.csv"), "printed": printed.getvalue()}
 
 
 def test_an_injected_overrun_is_counted_against_the_loop(overrun) -> None:
@@ -151,6 +156,36 @@ def test_an_injected_overrun_is_counted_against_the_loop(overrun) -> None:
     assert c["compute_ns"][row] >= 1000 * overrun["us"]
     assert OVERRUN_TICK in m["late_ticks"]
     assert OVERRUN_TICK in a["loop_ticks"] and OVERRUN_TICK not in a["platform_ticks"]
+
+
+def test_by_default_the_nodes_run_fifo_with_locked_memory_where_allowed(overrun) -> None:
+    """Without --rt-priority: SCHED_FIFO 10 and locked memory where this user may (root
+    here), else SCHED_OTHER and why; the sentinels ran by default, and the closing lines
+    and summary.json put the misses next to the platform's."""
+    m = overrun["summary"]
+    rt = m["realtime"]
+    allowed = realtime.plan(None, False, realtime.Privileges.of_process())
+    for node in ("controller", "drive"):
+        got = rt[node]
+        if allowed.priority:
+            assert (got["policy"], got["priority"], got["why"]) == ("SCHED_FIFO", 10, "")
+        else:
+            assert got["policy"] == "SCHED_OTHER" and "RLIMIT_RTPRIO" in got["why"]
+        assert got["memory_locked"] == allowed.lock_memory
+        assert got["asked"] == "SCHED_FIFO 10 and locked memory (auto)"
+    a = m["miss_attribution"]
+    assert a["available"] == bool(allowed.priority), a["reason"]  # sentinels by default
+    assert (rt["misses"], rt["cycles"]) == (m["deadline_misses"], OVERRUN_CYCLES)
+    if a["available"]:
+        assert (rt["loop_misses"], rt["platform_misses"]) == (a["loop_misses"],
+                                                              a["platform_misses"])
+        assert rt["platform_gaps"] == m["platform_stalls"]["intervals"]
+        line = (f"misses {rt['misses']} of {OVERRUN_CYCLES} ({100 * rt['miss_fraction']:.3f} "
+                f"%): {rt['loop_misses']} by the loop, {rt['platform_misses']} in platform "
+                f"stalls; the platform: {rt['platform_gaps']} gaps over "
+                f"{rt['platform_gap_ms']:.1f} ms")
+        assert line in overrun["printed"].splitlines()
+    assert any(x.startswith("nodes: controller SCHED_") for x in overrun["printed"].splitlines())
 
 
 @pytest.mark.vcan
