@@ -70,7 +70,7 @@ def test_parse_priority(text: str, value: int | None) -> None:
 
 @pytest.mark.parametrize("text", ["-1", "100", "ten", ""])
 def test_parse_priority_refuses(text: str) -> None:
-    with pytest.raises(ValueError, match="--rt-priority must be auto or 0..99"):
+    with pytest.raises(ValueError, match=r"--rt-priority must be auto or 0\.\.99"):
         parse_priority(text)
 
 
@@ -82,7 +82,7 @@ def _in_child(body) -> dict:  # type: ignore[no-untyped-def]
         os.close(r)
         try:
             out = json.dumps(body())
-        except BaseException as exc:  # noqa: BLE001 - reported to the parent
+        except BaseException as exc:  # reported to the parent
             out = json.dumps({"error": repr(exc)})
         os.write(w, out.encode())
         os._exit(0)
