@@ -38,6 +38,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_step.py
 	$(PY) benchmarks/bench_codec.py
 	$(PY) benchmarks/bench_hil.py --duration 60 --rate 1000
+	$(PY) benchmarks/bench_rt_ratio.py --duration 20 --rate 1000
 	$(PY) benchmarks/bench_canopen_pdo.py --seconds 20
 	$(PY) benchmarks/bench_thesis_cia402.py --duration 30
 

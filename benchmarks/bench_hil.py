@@ -2,7 +2,7 @@
 this project's frames and CiA 402 cyclic synchronous torque in the same run.
 
     python benchmarks/bench_hil.py [--duration 60] [--rate 1000] [--transport auto]
-        [--drive both|friction-hil|cia402] [--rt-priority 10] [--task ramp]
+        [--drive both|friction-hil|cia402] [--rt-priority auto] [--task ramp]
         [--controller static] [--out out/bench_hil]
 
 Runs one real-time HIL scenario per drive profile (`controller.bench.hil.run_hil`), one
@@ -11,8 +11,9 @@ after the other, on the best transport here
 namespace) and prints: deadline misses, turnaround (FEEDBACK received -> FORCE_CMD sent)
 p50 / p99 / p99.9 / max, compute time and wake-up lateness, the loop round trip seen by
 the drive, CPU per node (getrusage of each process) and the bus load of the frame
-schedule (`controller.bus.busload`) next to the frames actually logged. As root the nodes run
-SCHED_FIFO (--rt-priority, 0 = normal scheduling). With --sentinel, stall sentinels (one
+schedule (`controller.bus.busload`) next to the frames actually logged. The nodes run
+SCHED_FIFO 10 with memory locked where the user may (--rt-priority auto, the nodes'
+default; 0 = normal scheduling). With --sentinel, stall sentinels (one
 per CPU, SCHED_FIFO 99, `controller.bench.stall_sentinel`) split the misses into those of the
 loop and those during platform stalls (every CPU unavailable at once); off by default,
 since their wake-ups perturb the loop being measured (here about twice the misses).
@@ -26,6 +27,7 @@ import sys
 
 from controller.bench.hil import HilConfig, run_hil
 from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
+from controller.runtime.realtime import priority_arg
 from controller.runtime.timing import LatencyStats
 
 
@@ -43,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
             action.required = False
     ap.add_argument("--transport", default="auto", choices=("auto", "socketcan",
                                                             "udp-loopback"))
-    ap.add_argument("--rt-priority", type=int, default=10 if os.geteuid() == 0 else 0)
+    ap.add_argument("--rt-priority", type=priority_arg, default=None, metavar="auto|P")
     ap.add_argument("--stale-cycles", type=int, default=50,
                     help="controller stale latch (a host stall longer than this ends the run)")
     ap.add_argument("--sentinel", action="store_true",
@@ -85,8 +87,9 @@ def report(res, s, args) -> None:  # type: ignore[no-untyped-def]
     m = res.summary
     print(f"HIL {m.hil.mode} on {m.hil.bus} ({m.hil.transport}), "
           f"{s.task}/{s.controller}, {m.n_steps} cycles at {s.rate_hz:g} Hz "
-          f"({s.duration:g} s), SCHED_FIFO {args.rt_priority or 'off'}, "
-          f"{os.cpu_count()} CPUs")
+          f"({s.duration:g} s), {os.cpu_count()} CPUs")
+    if m.realtime is not None:
+        print(m.realtime.scheduling_text())
     print(f"deadline misses: {m.deadline_misses} ({100 * m.deadline_miss_fraction:.3f} %)"
           f", first late ticks {m.late_ticks[:8]}")
     a, st = m.miss_attribution, m.platform_stalls

@@ -91,9 +91,11 @@ BENCH_SHORT = {"bench_plant.py": ["--duration", "2"], "bench_sweep.py": ["--dura
                "bench_step.py": ["--steps", "300", "--c-steps", "30000"],
                "bench_codec.py": ["--frames", "200"],
                "bench_hil.py": ["--duration", "1"], "bench_canopen_pdo.py": ["--seconds", "1"],
-               "bench_thesis_cia402.py": ["--duration", "0.5"]}
+               "bench_thesis_cia402.py": ["--duration", "0.5"],
+               "bench_rt_ratio.py": ["--duration", "1"]}
 #: `make bench`'s scripts that need a CAN bus (tests/hil/test_readme_hil.py runs them).
-BENCH_ON_A_BUS = ("bench_hil.py", "bench_canopen_pdo.py", "bench_thesis_cia402.py")
+BENCH_ON_A_BUS = ("bench_hil.py", "bench_canopen_pdo.py", "bench_thesis_cia402.py",
+                  "bench_rt_ratio.py")
 
 
 def make_lines(repo: Path, target: str) -> list[str]:

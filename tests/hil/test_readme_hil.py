@@ -115,6 +115,23 @@ def test_make_bench_hil_runs(hil_env, tmp_path) -> None:  # type: ignore[no-unty
     assert "cia402" in res.stdout and sys.executable
 
 
+def test_make_bench_rt_ratio_runs(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """The platform alone (cyclictest, or the sentinel where it is not installed), then
+    both profiles with the misses beside the platform's and the ratios."""
+    line = next(c for c in make_lines(REPO, "bench") if "bench_rt_ratio.py" in c)
+    args = bench_argv(line)
+    if hil_env.where == "guest":
+        i = args.index("--rate")
+        args[i + 1] = repr(hil_env.rate_hz)
+    res = _run([*args, "--transport", hil_env.transport, "--out", str(tmp_path / "b")], REPO)
+    assert res.returncode == 0, f"{shlex.join(args)}\n{res.stdout}\n{res.stderr}"
+    lines = res.stdout.splitlines()
+    assert lines[0].startswith("platform (") and " over 1 ms " in lines[0], res.stdout
+    for profile in ("friction-hil", "cia402"):
+        assert any(x.startswith(f"=== {profile}: misses ") for x in lines), res.stdout
+    assert res.stdout.count("ratio misses / cyclictest's share over one period: ") == 2
+
+
 def test_make_bench_canopen_pdo_runs(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
     line = next(c for c in make_lines(REPO, "bench") if "bench_canopen_pdo.py" in c)
     args = [*bench_argv(line), "--transport", hil_env.transport]
