@@ -306,9 +306,10 @@ def task_room(spec: Any, duration: float | None, limits: Limits, a: argparse.Nam
 
 
 def closing_line(node: ControllerNode, rc: int) -> str:
-    """The run in two lines: cycles, answers later than a period, faults, exit code; then
-    the node's wake-up lateness (the kernel's receive timestamp of each feedback to the
-    node holding it: what the platform gave the event-driven loop) and its scheduling."""
+    """The run's timing, the node's wake-up lateness (the kernel's receive timestamp of
+    each feedback to the node holding it: what the platform gave the event-driven loop)
+    and its scheduling; then the run in one line: cycles, answers later than a period,
+    faults, exit code."""
     s = node.summary()
     faults = "; ".join(f"{ev.fault} at tick {ev.tick}" for ev in s.fault_events)
     head = (f"{PROG} run: {s.cycles} cycles at {s.rate_hz:g} Hz, {node.late} answered later "
@@ -319,4 +320,4 @@ def closing_line(node: ControllerNode, rc: int) -> str:
             f"{q.p99_9:.0f} max {q.max:.0f}" if q is not None and q.n else
             "no feedback timed")
     sched = rt.got() if rt is not None else "scheduling not tuned"
-    return f"{head}\n{PROG} run: {wake}; {sched}"
+    return f"{PROG} run timing: {wake}; {sched}\n{head}"

@@ -48,6 +48,9 @@ def test_a_faulted_run_says_when_and_gives_the_figures_up_to_the_fault(
     assert [line for line in log if " canopen" in line and " INFO " in line] == []
     closing = [line for line in log if line.startswith("python -m controller run: ")]
     assert len(closing) == 1 and closing[0].endswith("; exit 1"), log[-5:]
+    timing = log[log.index(closing[0]) - 1]  # the controller's wake-up and scheduling
+    assert re.match(r"python -m controller run timing: wake-up after the feedback us p50 \d+ "
+                    r"p99 \d+ p99\.9 \d+ max \d+; SCHED_", timing), timing
     assert re.search(rf": \d+ cycles at {rate:g} Hz, \d+ answered later than a period "
                      rf"\(deadline misses\), \d+ behind; faults: LIMIT_FORCE at tick "
                      rf"{tick}; exit 1$", closing[0]), closing[0]
