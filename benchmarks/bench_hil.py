@@ -27,7 +27,7 @@ import sys
 
 from controller.bench.hil import HilConfig, run_hil
 from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
-from controller.runtime.realtime import priority_arg
+from controller.runtime.realtime import parse_priority
 from controller.runtime.timing import LatencyStats
 
 
@@ -45,7 +45,8 @@ def main(argv: list[str] | None = None) -> int:
             action.required = False
     ap.add_argument("--transport", default="auto", choices=("auto", "socketcan",
                                                             "udp-loopback"))
-    ap.add_argument("--rt-priority", type=priority_arg, default=None, metavar="auto|P")
+    ap.add_argument("--rt-priority", type=parse_priority, default=None,
+                    metavar="auto|P")
     ap.add_argument("--stale-cycles", type=int, default=50,
                     help="controller stale latch (a host stall longer than this ends the run)")
     ap.add_argument("--sentinel", action="store_true",

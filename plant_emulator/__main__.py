@@ -33,7 +33,7 @@ from controller.bus.options import add_bus_arguments, bus_from_args
 from controller.bus.transport import TransportError
 from controller.runtime.overrides import OverrideError, apply_overrides
 from controller.runtime.process import run_node
-from controller.runtime.realtime import DEFAULT_PRIORITY, priority_arg
+from controller.runtime.realtime import DEFAULT_PRIORITY, parse_priority
 from controller.runtime.records import OutputError
 from controller.runtime.timing import LOCKSTEP_WINDOW_S
 from plant_emulator.node import DriveConfig, DriveNode
@@ -112,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="create FILE once the bus is open (for a harness)")
     p.add_argument("--cpu", type=int, action="append", metavar="CPU",
                      help="pin to this CPU (repeatable)")
-    p.add_argument("--rt-priority", type=priority_arg, default=None, metavar="auto|P",
+    p.add_argument("--rt-priority", default="auto", metavar="auto|P",
                    help=f"auto (default): SCHED_FIFO {DEFAULT_PRIORITY} and locked memory "
                         "where this user may, in real time (lockstep: normal scheduling), "
                         "else one line says why not; P: SCHED_FIFO P; 0: normal scheduling")
@@ -162,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         cfg = _friction_hil(args, p) if args.drive == "friction-hil" else _cia402(args)
+        rt_priority = parse_priority(args.rt_priority)
     except (OverrideError, ValueError) as exc:
         print(f"plant_emulator: error: {exc}", file=sys.stderr)
         return 2
@@ -192,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         return run_node(node, bus, rearm, args.ready, args.log, args.summary, args.cpu,
-                        args.rt_priority, args.mode == "lockstep", "drive")
+                        rt_priority, args.mode == "lockstep", "drive")
     except OutputError as exc:
         print(f"plant_emulator: error: {exc}", file=sys.stderr)
         return 2

@@ -25,7 +25,7 @@ from controller.cli.errors import (
 from controller.cli.progress import add_progress_argument, progress_for
 from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
 from controller.node import Limits, parse_overrun
-from controller.runtime.realtime import DEFAULT_PRIORITY, priority_arg
+from controller.runtime.realtime import DEFAULT_PRIORITY, parse_priority
 from controller.runtime.records import json_text
 
 
@@ -73,7 +73,7 @@ def add_hil_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--spin-us", type=float, default=None, metavar="US",
                    help="drive polls this long before each tick (default 200, 0 on 1 CPU)")
     g.add_argument("--pin-cpus", action="store_true", help="pin drive and controller to CPUs")
-    g.add_argument("--rt-priority", type=priority_arg, default=None, metavar="auto|P",
+    g.add_argument("--rt-priority", default="auto", metavar="auto|P",
                    help=f"both nodes: auto (default): SCHED_FIFO {DEFAULT_PRIORITY} and "
                         "locked memory where this user may (root or CAP_SYS_NICE / "
                         "RLIMIT_RTPRIO, CAP_IPC_LOCK / RLIMIT_MEMLOCK), in real time only, "
@@ -108,7 +108,8 @@ def config_from_args(args: argparse.Namespace) -> HilConfig:
         overruns = tuple(parse_overrun(text) for text in args.overrun)
         return HilConfig(scenario, args.mode, args.transport, args.channel, args.stale_cycles,
                          args.cmd_timeout_cycles, limits, args.spin_us, args.timeout,
-                         args.pin_cpus, args.rt_priority, args.start_delay, args.plot,
+                         args.pin_cpus, parse_priority(args.rt_priority), args.start_delay,
+                         args.plot,
                          overruns=overruns, sentinel=args.sentinel, drive=args.drive,
                          node_id=args.node_id, c_cycle=args.c_cycle)
     except ValueError as exc:

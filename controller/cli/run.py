@@ -27,7 +27,7 @@ from controller.cli.nodes import PROG  # python -m controller, not friction-hil
 from controller.drives.base import DriveError
 from controller.node import ControllerNode, Limits, NodeConfig, parse_overrun
 from controller.runtime.process import run_node
-from controller.runtime.realtime import DEFAULT_PRIORITY, priority_arg
+from controller.runtime.realtime import DEFAULT_PRIORITY, parse_priority
 from controller.runtime.records import OutputError
 from controller.runtime.timing import LOCKSTEP_WINDOW_S
 
@@ -116,7 +116,7 @@ def add_run_arguments(run: argparse.ArgumentParser) -> None:
     o.add_argument("--ready", type=Path, metavar="FILE", help="create FILE once listening")
     o.add_argument("--cpu", type=int, action="append", metavar="CPU",
                    help="pin to this CPU (repeatable)")
-    o.add_argument("--rt-priority", type=priority_arg, default=None, metavar="auto|P",
+    o.add_argument("--rt-priority", default="auto", metavar="auto|P",
                    help="auto (default): SCHED_FIFO "
                         f"{DEFAULT_PRIORITY} and locked memory where this user may, in real "
                         "time (lockstep: normal scheduling), else one line says why not; "
@@ -199,6 +199,7 @@ def cmd_run(args: argparse.Namespace, make_law: Any = None) -> int:
 
             wire = {"wire": wire_of_objects(settings.axis_scaling(od, 0.0))}
         limits = Limits(a.force_limit, a.x_min, a.x_max, a.v_max, **wire)
+        rt_priority = parse_priority(a.rt_priority)
         cfg = NodeConfig(spec, round(duration * spec.rate_hz) if duration is not None
                          else None, a.stale_cycles, a.stale_timeout, limits, a.idle_exit,
                          dict(parse_overrun(o) for o in a.overrun),
@@ -238,7 +239,7 @@ def cmd_run(args: argparse.Namespace, make_law: Any = None) -> int:
         node.rearm_requested = True
 
     try:
-        rc = run_node(node, bus, rearm, a.ready, a.log, a.summary, a.cpu, a.rt_priority,
+        rc = run_node(node, bus, rearm, a.ready, a.log, a.summary, a.cpu, rt_priority,
                       a.lockstep, "controller")
     except DriveError as exc:
         print(f"{PROG} run: error: the drive could not be brought up: {exc}", file=sys.stderr)

@@ -45,8 +45,7 @@ AUTO = "auto"
 
 
 def parse_priority(text: str) -> int | None:
-    """``auto`` -> None, ``0``..``99`` -> that int; ValueError (one line) otherwise. For
-    argparse ``type=``."""
+    """``auto`` -> None, ``0``..``99`` -> that int; ValueError (one line) otherwise."""
     if text.strip().lower() == AUTO:
         return None
     try:
@@ -57,16 +56,6 @@ def parse_priority(text: str) -> int | None:
     if not 0 <= value <= MAX_PRIORITY:
         raise ValueError(f"--rt-priority must be auto or 0..{MAX_PRIORITY}, got {value}")
     return value
-
-
-def priority_arg(text: str) -> int | None:
-    """argparse type of ``--rt-priority`` (`parse_priority`, as argparse's error)."""
-    import argparse
-
-    try:
-        return parse_priority(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc).removeprefix("--rt-priority ")) from None
 
 
 @dataclass(frozen=True)

@@ -86,6 +86,8 @@ HIL = ["hil", "--task", "ramp", "--duration", "1"]
     (["--timeout", "nan"], "--timeout"), (["--rate", "1e6"], "2000 Hz"),
     (["--force-limit", "inf"], "force limit inf N"), (["--x-max", "10"], "x_max 10.0 m"),
     (["--v-max", "100"], "v_max 100.0 m/s"), (["--stale-cycles", "300"], "--stale-cycles"),
+    (["--rt-priority", "100"], "--rt-priority must be auto or 0..99, got 100"),
+    (["--rt-priority", "fifo"], "--rt-priority must be auto or 0..99, got 'fifo'"),
 ])
 def test_hil_refuses_settings_that_cannot_work(capsys: pytest.CaptureFixture[str],
                                                tmp_path: Path, extra: list[str],
@@ -197,6 +199,7 @@ RUN = ["run", "--interface", "virtual", "--channel", "inputs-issue15", "--ignore
      "--summary /sys/friction-hil.json: cannot write there"),
     (["--drive", "cia402", "--node-id", "5", "--force-limit", "400"],
      "inside (0, 327.67) N, the range 0x6064 / 0x606C (int32 increments) / 0x6072"),
+    (["--rt-priority", "-1"], "--rt-priority must be auto or 0..99, got -1"),
 ])
 def test_controller_run_bad_outputs_and_limits_are_one_line(
         capfd: pytest.CaptureFixture[str], extra: list[str], expect: str) -> None:
@@ -238,6 +241,16 @@ def test_the_drive_emulator_bad_outputs_are_one_line(
     lines = [ln for ln in err.strip().splitlines() if "error" in ln]
     assert "Traceback" not in err and len(lines) == 1, err
     assert f"{option} /sys/friction-hil.out: cannot write there" in lines[0]
+
+
+def test_the_drive_emulator_refuses_a_priority_in_one_line(
+        capfd: pytest.CaptureFixture[str]) -> None:
+    from plant_emulator.__main__ import main as drive_main
+
+    assert drive_main(["--duration", "1", "--rt-priority", "100"]) == 2
+    err = capfd.readouterr().err
+    assert err.strip() == ("plant_emulator: error: --rt-priority must be auto or 0..99, got "
+                           "100"), err
 
 
 @pytest.mark.parametrize(("extra", "expect"), [
