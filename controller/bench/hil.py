@@ -60,6 +60,7 @@ from controller.bench.stall_sentinel import (
     attribute_misses,
     read_gaps,
     stalled_intervals,
+    stalled_ns,
 )
 from controller.bench.summary import (
     BusLoad,
@@ -814,16 +815,18 @@ def _bus_load(cfg: HilConfig, logged: int, seconds: float) -> BusLoad:
 
 
 def attribute(cfg: HilConfig, out: Path, drive: dict[str, np.ndarray],
-              plan: tuple[list[int], str]) -> tuple[Attribution, PlatformStalls]:
+              plan: tuple[list[int], str]
+              ) -> tuple[Attribution, PlatformStalls, list[tuple[int, int]]]:
     """Split the drive's late ticks by the gaps of the sentinels `plan` started
-    (`sentinel_plan`; `controller.bench.stall_sentinel`)."""
+    (`sentinel_plan`; `controller.bench.stall_sentinel`); also the stalled intervals
+    (every watched CPU at once; [] without sentinels)."""
     late = [int(k) for k in drive["tick"][drive["late"] > 0]]
     cpus, reason = plan
     files = [sentinel_files(out, cpu) for cpu in cpus]
     if cpus and not all(g.exists() for g, _ in files):
         cpus, reason = [], "a sentinel wrote no record"
     if not cpus:
-        return Attribution(False, (), tuple(late), reason), PlatformStalls(False, reason)
+        return Attribution(False, (), tuple(late), reason), PlatformStalls(False, reason), []
     intervals = stalled_intervals([read_gaps(g) for g, _ in files])
     due = (drive["wake_ns"] - drive["lateness_ns"]).astype(np.int64)
     period = round(1e9 / cfg.scenario.rate_hz)
@@ -832,7 +835,26 @@ def attribute(cfg: HilConfig, out: Path, drive: dict[str, np.ndarray],
     stalls = PlatformStalls(True, "", cpus, len(intervals), sum(lengths) / 1e6,
                             max(lengths, default=0) / 1e6,
                             [read_json(s) for _, s in files if s.exists()])
-    return Attribution(True, platform, loop), stalls
+    return Attribution(True, platform, loop), stalls, intervals
+
+
+def stall_around(cfg: HilConfig, drive: dict[str, np.ndarray],
+                 intervals: Sequence[tuple[int, int]], tick: int) -> tuple[int, float]:
+    """(periods, ms): how long every CPU was stalled at once from `periods` before tick
+    `tick` to twice that after it (`periods`: the command timeout's window, the stale
+    window's if wider; a drive's timeout is dated after the silence, a controller's stale
+    fault by the last tick it received, before it): whether a platform stall explains a
+    fault there."""
+    periods = max(cfg.cmd_timeout_cycles, cfg.stale_cycles)
+    due = drive["wake_ns"] - drive["lateness_ns"]
+    ticks = drive["tick"].astype(int)
+    period = round(1e9 / cfg.scenario.rate_hz)
+    at = np.flatnonzero(ticks == tick)
+    if not at.size:
+        return periods, math.nan
+    t_k = int(due[at[0]])
+    return periods, stalled_ns(intervals, t_k - periods * period,
+                               t_k + (2 * periods + 1) * period) / 1e6
 
 
 def collect(cfg: HilConfig, out: Path, setup: BusSetup, wall: float,
@@ -857,7 +879,13 @@ def collect(cfg: HilConfig, out: Path, setup: BusSetup, wall: float,
     write_csv(out / "timing.csv", names, rows)
     n = len(drive["tick"])
     misses = int(np.sum(drive["late"]))
-    attribution, stalls = attribute(cfg, out, drive, plan)
+    attribution, stalls, intervals = attribute(cfg, out, drive, plan)
+    fault_ticks = [ev.tick for ev in (c_sum.fault_events if c_sum else [])]
+    if d_sum.sto is not None:
+        fault_ticks.append(d_sum.sto.tick)
+    fault_tick = min(fault_ticks, default=None)
+    window, stalled_ms = (stall_around(cfg, drive, intervals, fault_tick)
+                          if fault_tick is not None and stalls.available else (0, None))
     stopped = record_errors(out)  # a record that stopped (disk full) is a faulted run
     empty = latency_stats([])
     summary = HilSummary(
@@ -892,7 +920,8 @@ def collect(cfg: HilConfig, out: Path, setup: BusSetup, wall: float,
             len(attribution.platform) if attribution.available else None,
             stalls.intervals if stalls.available else None,
             stalls.ms_total if stalls.available else None, attribution.reason,
-            c_sum.realtime if c_sum else None, d_sum.realtime),
+            c_sum.realtime if c_sum else None, d_sum.realtime, fault_tick, window,
+            stalled_ms),
     )
     write_results(trace, summary, out)
     return HilResult(trace, summary, out, drive, ctrl)

@@ -166,6 +166,10 @@ class RealtimeInfo:
     why_not_attributed: str
     controller: Realtime | None
     drive: Realtime | None
+    fault_tick: int | None = None  # the first tick either node faulted at
+    fault_window_periods: int = 0  # stall_at_fault_ms: from this many periods before it
+    # to twice as many after
+    stall_at_fault_ms: float | None = None  # every CPU stalled at once in that window
 
     def text(self) -> str:
         """``misses N of M (x %): L by the loop, P in platform stalls; the platform: G
@@ -173,9 +177,16 @@ class RealtimeInfo:
         head = f"misses {self.misses} of {self.cycles} ({100 * self.miss_fraction:.3f} %)"
         if self.loop_misses is None:
             return f"{head}: not split into loop and platform ({self.why_not_attributed})"
-        return (f"{head}: {self.loop_misses} by the loop, {self.platform_misses} in "
+        text = (f"{head}: {self.loop_misses} by the loop, {self.platform_misses} in "
                 f"platform stalls; the platform: {self.platform_gaps} gaps over "
                 f"{self.platform_gap_ms:.1f} ms")
+        ms = self.stall_at_fault_ms
+        if self.fault_tick is not None and ms is not None and ms > 0:
+            text += (f"\nthe fault at tick {self.fault_tick} came with a platform stall: "
+                     f"every CPU stalled {ms:.1f} ms at once from "
+                     f"{self.fault_window_periods} periods before it to "
+                     f"{2 * self.fault_window_periods} after")
+        return text
 
     def scheduling_text(self) -> str:
         """``nodes: controller SCHED_FIFO 10, memory locked; drive ...`` (what was asked

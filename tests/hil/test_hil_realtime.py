@@ -263,3 +263,68 @@ def test_latencies_are_never_negative(run) -> None:
         values = timing[name][np.isfinite(timing[name])]
         assert len(values) > 0.9 * CYCLES, name
         assert float(np.min(values)) >= 0.0, (name, float(np.min(values)))
+
+
+#: A platform stall made by real processes: one SCHED_FIFO 99 busy loop per CPU, all at
+#: once, for MS milliseconds (above the nodes and level with the sentinels, so neither
+#: runs: what a hypervisor's descheduling looks like from inside).
+HOG = """
+import os, sys, time
+ms = float(sys.argv[1])
+os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(99))  # forks on time, under load too
+start = time.monotonic() + 0.1
+pids = []
+for cpu in sorted(os.sched_getaffinity(0)):
+    pid = os.fork()
+    if pid == 0:
+        os.sched_setaffinity(0, {cpu})
+        time.sleep(max(0.0, start - time.monotonic()))
+        while time.monotonic() < start + ms / 1e3:
+            pass
+        os._exit(0)
+    pids.append(pid)
+for pid in pids:
+    os.waitpid(pid, 0)
+"""
+
+
+def test_a_fault_in_a_platform_stall_is_named_with_it(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Every CPU held for 2.5 command timeouts mid-run: the drive's command timeout trips
+    (a fault, exit 1), and the closing lines say the fault came with the platform stall
+    and how long it was (the issue: a demo faulted at 4.3 s under load, with nothing to
+    tell that the machine had stalled)."""
+    if realtime.plan(99, False, realtime.Privileges.of_process()).priority != 99:
+        pytest.fail("the stall is made at SCHED_FIFO 99: run the HIL suite as root")
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    out = tmp_path / "stall"
+    rate = hil_env.rate_hz
+    ms = 2.5 * 10 * 1e3 / rate  # --cmd-timeout-cycles 10
+
+    def stall_when_running() -> None:
+        part = out / "drive.csv.part"
+        end = time.monotonic() + 120
+        while time.monotonic() < end:
+            if part.exists() and part.read_bytes().count(b"\n") > 0.25 * CYCLES:
+                subprocess.run([sys.executable, "-c", HOG, repr(ms)], check=True)
+                return
+            time.sleep(0.01)
+
+    hog = threading.Thread(target=stall_when_running, daemon=True)
+    hog.start()
+    argv = ["--task", "ramp", "--controller", "static", "--duration", repr(CYCLES / rate),
+            "--rate", repr(rate), "--transport", hil_env.transport, "--out", str(out),
+            "--no-plot", *hil_env.rt_args()]
+    with contextlib.redirect_stdout(io.StringIO()) as printed:
+        rc = main_hil(argv)
+    hog.join(30)
+    text = printed.getvalue()
+    rt = json.loads((out / "summary.json").read_text())["realtime"]
+    assert rc == 1 and rt["fault_tick"] is not None, text
+    assert rt["stall_at_fault_ms"] >= 10 * 1e3 / rate, text  # a whole timeout's worth
+    assert (f"the fault at tick {rt['fault_tick']} came with a platform stall: every CPU "
+            f"stalled {rt['stall_at_fault_ms']:.1f} ms at once from 10 periods before it "
+            "to 20 after" in text.splitlines()), text
