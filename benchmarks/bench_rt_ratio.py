@@ -21,9 +21,21 @@ profiles at 1 kHz with the stall sentinels beside them.
 The issue's target is loop misses at most twice the platform's on a quiet machine of this
 kind (2 cores, no SocketCAN: udp_multicast on loopback), at 1 kHz, both profiles.
 
-Measured (2026-12-17, this 2-core machine, udp loopback, 1 kHz, 20 s each, the machine
-shared with other agents' test runs, so not the quiet figure; the lead measures those):
-see README "Real-time figures on this machine kind" for the figures of this run.
+Measured 2026-12-17 on this 2-core machine (udp loopback, 1 kHz, 20 s each, ramp /
+static compensator), the machine SHARED with other agents' test runs (load average 6-7),
+so not the quiet figure the target is about:
+
+    platform (cyclictest -m -p 99 -i 1000 -t 2 -a -D 20 -q): 39992 wake-ups, mean 18 us,
+        max 2196 us; over 1 ms 7 (0.018 %), over 2 ms 1 (0.003 %)
+    friction-hil: misses 71 of 20000 (0.355 %): 63 by the loop, 8 in platform stalls; the
+        platform: 2 gaps over 20.8 ms; loop / platform 7.88; misses / cyclictest 20.28
+    cia402: misses 50 of 20000 (0.250 %): 50 by the loop, 0 in platform stalls; the
+        platform: 1 gaps over 1.4 ms; loop / platform inf (platform 0); misses /
+        cyclictest 14.28
+
+(nodes SCHED_FIFO 10 with memory locked, 22-24 MiB resident each). An earlier 10 s run
+under the same load: cyclictest 0.135 % over 1 ms (max 8.7 ms); own frames 4.03 % (295
+by the loop, 108 in platform stalls: ratio 2.73), CiA 402 0.100 % (10 by the loop).
 """
 
 from __future__ import annotations
