@@ -16,7 +16,8 @@ profiles at 1 kHz with the stall sentinels beside them.
    sentinels (SCHED_FIFO 99, one per CPU) beside it. Printed: misses, split into those of
    the loop and those in platform stalls (every CPU stalled at once), the platform's gaps
    over the same window, and two ratios: loop / platform (the sentinels' split, same
-   window) and the miss share against cyclictest's share over one period (1 ms at 1 kHz).
+   window) and the miss share against the platform's (step 1) share of wake-ups later
+   than one period (1 ms at 1 kHz).
 
 The issue's target is loop misses at most twice the platform's on a quiet machine of this
 kind (2 cores, no SocketCAN: udp_multicast on loopback), at 1 kHz, both profiles.
@@ -159,7 +160,7 @@ def profile_lines(name: str, m: HilSummary, platform: Platform) -> list[str]:
     if rt.loop_misses is not None:
         lines.append(f"  ratio loop / platform (sentinels, same window): "
                      f"{_ratio(rt.loop_misses, rt.platform_misses or 0)}")
-    lines.append(f"  ratio misses / cyclictest's share over one period: "
+    lines.append(f"  ratio misses / the platform's share over one period: "
                  f"{_ratio(rt.miss_fraction, platform.share(platform.over_1ms))} "
                  f"({100 * rt.miss_fraction:.3f} % against "
                  f"{100 * platform.share(platform.over_1ms):.3f} %)")

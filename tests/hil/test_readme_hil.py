@@ -129,7 +129,7 @@ def test_make_bench_rt_ratio_runs(hil_env, tmp_path) -> None:  # type: ignore[no
     assert lines[0].startswith("platform (") and " over 1 ms " in lines[0], res.stdout
     for profile in ("friction-hil", "cia402"):
         assert any(x.startswith(f"=== {profile}: misses ") for x in lines), res.stdout
-    assert res.stdout.count("ratio misses / cyclictest's share over one period: ") == 2
+    assert res.stdout.count("ratio misses / the platform's share over one period: ") == 2
 
 
 def test_make_bench_canopen_pdo_runs(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
