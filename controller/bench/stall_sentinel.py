@@ -34,6 +34,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from controller.runtime import realtime
 from controller.runtime.records import atomic_write_text, read_csv, write_csv, write_json
 
 # stdlib (and the stdlib-only runtime) only: the sentinel process must start fast (Python
@@ -181,7 +182,9 @@ def percentiles_us(values_ns: Sequence[int]) -> dict[str, float | None]:
 
 
 def tune(cpu: int | None, priority: int) -> int:
-    """Pin and raise to SCHED_FIFO `priority` (best effort); returns the priority got."""
+    """Pin, raise to SCHED_FIFO `priority` and lock memory as cyclictest -m does, so a page
+    fault of its own is never taken for a platform stall (best effort); returns the
+    priority got."""
     if cpu is not None:
         try:
             os.sched_setaffinity(0, {cpu})
@@ -192,6 +195,10 @@ def tune(cpu: int | None, priority: int) -> int:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except OSError as exc:
         print(f"stall_sentinel: cannot set SCHED_FIFO {priority}: {exc}", file=sys.stderr)
+    if priority > 0:
+        failed = realtime.mlockall()
+        if failed:
+            print(f"stall_sentinel: memory not locked: {failed}", file=sys.stderr)
     return os.sched_getparam(0).sched_priority if os.sched_getscheduler(0) == os.SCHED_FIFO \
         else 0
 
@@ -214,7 +221,8 @@ def run_sentinel(cfg: SentinelConfig, cpu: int | None, priority: int, out: Path,
         usage = resource.getrusage(resource.RUSAGE_SELF)
         lengths = [b - a for a, b in gaps]
         write_json(summary, {
-            "cpu": cpu, "rt_priority": got, "period_us": cfg.period_ns / 1e3,
+            "cpu": cpu, "rt_priority": got, "memory_locked": realtime.memory_locked(),
+            "period_us": cfg.period_ns / 1e3,
             "threshold_us": cfg.threshold_ns / 1e3, "wall_s": wall, "wakes": len(lateness),
             "lateness_us": percentiles_us(lateness),
             "gaps": len(gaps), "gap_ms_total": sum(lengths) / 1e6,
