@@ -60,6 +60,7 @@ from controller.bench.stall_sentinel import (
     attribute_misses,
     read_gaps,
     stalled_intervals,
+    stalled_ns,
 )
 from controller.bench.summary import (
     BusLoad,
@@ -71,6 +72,7 @@ from controller.bench.summary import (
     HilInfo,
     HilSummary,
     PlatformStalls,
+    RealtimeInfo,
 )
 from controller.bus.busload import bus_load, mean_bits_per_cycle
 from controller.bus.cia402 import AxisScaling
@@ -89,6 +91,7 @@ from controller.drives.canopen_setup import Cia402Settings
 from controller.drives.cia402 import wire_of
 from controller.fixed.registry import build_controller
 from controller.node import BASE_COLUMNS, RESYNC_PERIODS, ControllerSummary, Limits
+from controller.runtime import realtime
 from controller.runtime.process import die_with_parent
 from controller.runtime.records import (
     from_jsonable,
@@ -308,7 +311,7 @@ class HilConfig:
     spin_us: float | None = None  # None: 200 us with >= 2 CPUs, else 0 (sleep only)
     timeout: float | None = None  # wall seconds for the run (None: from the duration)
     pin_cpus: bool = False  # drive on the last CPU, controller on the first
-    rt_priority: int = 0  # SCHED_FIFO priority of both nodes (root; 0: normal scheduling)
+    rt_priority: int | None = None  # both nodes' SCHED_FIFO (None: auto, 0: normal; realtime)
     start_delay: float = 0.5  # s from the drive's start to tick 0 (real time)
     plot: bool = True
     log_frames: bool = True
@@ -316,7 +319,7 @@ class HilConfig:
     inject_count: int = 20  # per class
     inject_rate: float = 20.0  # injections per second
     overruns: tuple[tuple[int, int], ...] = ()  # (tick, us): controller busy-waits (tests)
-    sentinel: bool = False  # real time: stall sentinels attribute misses (root; they cost)
+    sentinel: bool = True  # real time: stall sentinels attribute misses (root; they cost)
     startup_timeout: float = STARTUP_S  # s for a node to be ready (at least; `Session`)
     lockstep_timeout: float = LOCKSTEP_WINDOW_S  # lockstep: every node's wall-clock window
     drive: DriveProfile = "friction-hil"  # the profile both nodes speak
@@ -339,6 +342,9 @@ class HilConfig:
                     raise ValueError(f"--drive cia402 injects only {', '.join(CIA402_FAULTS)}"
                                      f", not {', '.join(bad)}")
             self.limits.check(wire_of(self.scaling))
+        if self.rt_priority is not None and not 0 <= self.rt_priority <= realtime.MAX_PRIORITY:
+            raise ValueError(f"--rt-priority must be auto or 0..{realtime.MAX_PRIORITY}, got "
+                             f"{self.rt_priority!r}")
         if self.c_cycle:
             s = self.scenario
             for ok, need in ((self.drive == "friction-hil", "--drive friction-hil"),
@@ -456,11 +462,13 @@ def sentinel_plan(cfg: HilConfig) -> tuple[list[int], str]:
     if cfg.mode != "realtime":
         return [], "lockstep: no deadlines"
     if not cfg.sentinel:
-        return [], "no stall sentinels (--sentinel)"
-    if os.geteuid() != 0:
-        return [], "not root: a sentinel cannot outrank the nodes (SCHED_FIFO)"
-    if cfg.rt_priority >= PRIORITY:
-        return [], f"nodes at SCHED_FIFO {cfg.rt_priority}: no priority above them"
+        return [], "no stall sentinels (--no-sentinel)"
+    top = realtime.plan(PRIORITY, False, realtime.Privileges.of_process())
+    if top.priority != PRIORITY:
+        return [], f"a sentinel cannot outrank the nodes ({top.why_not_fifo})"
+    nodes = realtime.DEFAULT_PRIORITY if cfg.rt_priority is None else cfg.rt_priority
+    if nodes >= PRIORITY:
+        return [], f"nodes at SCHED_FIFO {nodes}: no priority above them"
     n_cpu = os.cpu_count() or 1
     cpus = sorted({0, n_cpu - 1}) if cfg.pin_cpus and n_cpu > 1 else sorted(
         os.sched_getaffinity(0))
@@ -666,7 +674,7 @@ def _run_nodes(cfg: HilConfig, out: Path, notice: Callable[[str], object],
             notice(f"friction-hil hil: {sess.setup.notice}")
         pin_c = ["--cpu", "0"] if cfg.pin_cpus and n_cpu > 1 else []
         pin_d = ["--cpu", str(n_cpu - 1)] if cfg.pin_cpus and n_cpu > 1 else []
-        if cfg.rt_priority:
+        if cfg.rt_priority is not None:  # else auto: each node decides what it may
             pin_c += ["--rt-priority", str(cfg.rt_priority)]
             pin_d += ["--rt-priority", str(cfg.rt_priority)]
         sentinel = SentinelConfig.for_rate(cfg.scenario.rate_hz)
@@ -807,16 +815,18 @@ def _bus_load(cfg: HilConfig, logged: int, seconds: float) -> BusLoad:
 
 
 def attribute(cfg: HilConfig, out: Path, drive: dict[str, np.ndarray],
-              plan: tuple[list[int], str]) -> tuple[Attribution, PlatformStalls]:
+              plan: tuple[list[int], str]
+              ) -> tuple[Attribution, PlatformStalls, list[tuple[int, int]]]:
     """Split the drive's late ticks by the gaps of the sentinels `plan` started
-    (`sentinel_plan`; `controller.bench.stall_sentinel`)."""
+    (`sentinel_plan`; `controller.bench.stall_sentinel`); also the stalled intervals
+    (every watched CPU at once; [] without sentinels)."""
     late = [int(k) for k in drive["tick"][drive["late"] > 0]]
     cpus, reason = plan
     files = [sentinel_files(out, cpu) for cpu in cpus]
     if cpus and not all(g.exists() for g, _ in files):
         cpus, reason = [], "a sentinel wrote no record"
     if not cpus:
-        return Attribution(False, (), tuple(late), reason), PlatformStalls(False, reason)
+        return Attribution(False, (), tuple(late), reason), PlatformStalls(False, reason), []
     intervals = stalled_intervals([read_gaps(g) for g, _ in files])
     due = (drive["wake_ns"] - drive["lateness_ns"]).astype(np.int64)
     period = round(1e9 / cfg.scenario.rate_hz)
@@ -825,7 +835,26 @@ def attribute(cfg: HilConfig, out: Path, drive: dict[str, np.ndarray],
     stalls = PlatformStalls(True, "", cpus, len(intervals), sum(lengths) / 1e6,
                             max(lengths, default=0) / 1e6,
                             [read_json(s) for _, s in files if s.exists()])
-    return Attribution(True, platform, loop), stalls
+    return Attribution(True, platform, loop), stalls, intervals
+
+
+def stall_around(cfg: HilConfig, drive: dict[str, np.ndarray],
+                 intervals: Sequence[tuple[int, int]], tick: int) -> tuple[int, float]:
+    """(periods, ms): how long every CPU was stalled at once from `periods` before tick
+    `tick` to twice that after it (`periods`: the command timeout's window, the stale
+    window's if wider; a drive's timeout is dated after the silence, a controller's stale
+    fault by the last tick it received, before it): whether a platform stall explains a
+    fault there."""
+    periods = max(cfg.cmd_timeout_cycles, cfg.stale_cycles)
+    due = drive["wake_ns"] - drive["lateness_ns"]
+    ticks = drive["tick"].astype(int)
+    period = round(1e9 / cfg.scenario.rate_hz)
+    at = np.flatnonzero(ticks == tick)
+    if not at.size:
+        return periods, math.nan
+    t_k = int(due[at[0]])
+    return periods, stalled_ns(intervals, t_k - periods * period,
+                               t_k + (2 * periods + 1) * period) / 1e6
 
 
 def collect(cfg: HilConfig, out: Path, setup: BusSetup, wall: float,
@@ -850,7 +879,13 @@ def collect(cfg: HilConfig, out: Path, setup: BusSetup, wall: float,
     write_csv(out / "timing.csv", names, rows)
     n = len(drive["tick"])
     misses = int(np.sum(drive["late"]))
-    attribution, stalls = attribute(cfg, out, drive, plan)
+    attribution, stalls, intervals = attribute(cfg, out, drive, plan)
+    fault_ticks = [ev.tick for ev in (c_sum.fault_events if c_sum else [])]
+    if d_sum.sto is not None:
+        fault_ticks.append(d_sum.sto.tick)
+    fault_tick = min(fault_ticks, default=None)
+    window, stalled_ms = (stall_around(cfg, drive, intervals, fault_tick)
+                          if fault_tick is not None and stalls.available else (0, None))
     stopped = record_errors(out)  # a record that stopped (disk full) is a faulted run
     empty = latency_stats([])
     summary = HilSummary(
@@ -880,6 +915,13 @@ def collect(cfg: HilConfig, out: Path, setup: BusSetup, wall: float,
                              or stopped) else "ok",
         exit_codes=dict(codes or {}),
         record_errors=stopped,
+        realtime=RealtimeInfo(
+            n, misses, misses / n, len(attribution.loop) if attribution.available else None,
+            len(attribution.platform) if attribution.available else None,
+            stalls.intervals if stalls.available else None,
+            stalls.ms_total if stalls.available else None, attribution.reason,
+            c_sum.realtime if c_sum else None, d_sum.realtime, fault_tick, window,
+            stalled_ms),
     )
     write_results(trace, summary, out)
     return HilResult(trace, summary, out, drive, ctrl)
