@@ -1,10 +1,15 @@
 """The compiled ROS3P stepper against scipy's Radau (rtol 1e-9) in the closed loop.
 
 Issue 2: within 1e-4 m in position over 50 s on each baseline task. Measured here
-(2026-12-14, max |dx| over the run): ramp 1.3e-7 m, sine 3.0e-10 m, step 4.6e-7 m over
-50 s; over 10 s: original LuGre h 4.1e-10, Lorentz Stribeck 5.2e-9, 10 Hz actuator
-5.8e-9, time-varying alpha1 1.5e-7, v0 +10 % 6.5e-10 m. The bound asserted is the
-issue's; run with -s to print the measured errors.
+(2026-12-17, max |dx| on the stored 10 ms grid): ramp 1.25e-7 m, sine 2.0e-10 m, step
+4.6e-7 m over 50 s; over 10 s: original LuGre h 4.1e-10, Lorentz Stribeck 5.2e-9, 10 Hz
+actuator 5.8e-9, time-varying alpha1 1.5e-7, v0 +10 % 6.1e-10 m (on every tick, 12-14:
+the same to two digits). A live Radau prefix equals the stored one to 0.0 m here. The
+bound asserted is the issue's; run with -s to print the measured errors.
+
+The Radau runs are stored (`radau_reference.py`: 12 CPU minutes to recompute, every 10th
+tick kept); the stepper runs live against them over the whole run, and Radau runs live
+over the first second of each case against the stored prefix.
 """
 
 from __future__ import annotations
@@ -15,47 +20,61 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from controller.bench.closed_loop import run_closed_loop
-from controller.law.pid import PID
-from controller.law.reference import Reference, task
 from plant_emulator.friction import f_steady, z_steady
-from plant_emulator.params import PlantParams, variant
-from plant_emulator.radau import RadauPlant
+from plant_emulator.params import PlantParams
 from plant_emulator.stepper import Plant, PlantState
+from tests.plant_emulator import radau_reference
+from tests.plant_emulator.radau_reference import CASES, PREFIX_S, Case, case_id, load, run
 
 BOUND_M = 1e-4  # issue 2: position within 1e-4 m of Radau over 50 s
+#: a live Radau prefix against the stored one: far below the stepper's measured errors
+#: (>= 3e-10 m) and the bound, far above the rounding of one machine's BLAS against another's
+PREFIX_M = 1e-11
 
 
-def _pair(task_name: str, duration: float, plant_name: str = "nominal"
-          ) -> tuple[float, float]:
-    """Max |x - x_radau| and max |v - v_radau| of the PID loop on one task."""
-    params = variant(plant_name)
-    ours = run_closed_loop(PID(), Plant(params), Reference(task(task_name)), duration)
-    ref = run_closed_loop(PID(), RadauPlant(params), Reference(task(task_name)), duration)
-    return (float(np.max(np.abs(ours["x"] - ref["x"]))),
-            float(np.max(np.abs(ours["v"] - ref["v"]))))
-
-
-CASES = [("ramp", 50.0, "nominal"), ("sine", 50.0, "nominal"), ("step", 50.0, "nominal"),
-         ("ramp", 10.0, "lugre_h"), ("ramp", 10.0, "lorentz_stribeck"),
-         ("step", 10.0, "actuator_10hz"), ("ramp", 10.0, "alpha1_varying"),
-         ("step", 10.0, "v0_plus10")]
+def _live_prefix(case: Case) -> tuple[float, float]:
+    """Max |x - x_stored|, |v - v_stored| of a live Radau run over the first PREFIX_S."""
+    x, v = run(case, radau=True, duration=PREFIX_S)
+    xs, vs = load(case)
+    return float(np.max(np.abs(x - xs[:len(x)]))), float(np.max(np.abs(v - vs[:len(v)])))
 
 
 @pytest.fixture(scope="module")
-def errors() -> dict[tuple[str, float, str], tuple[float, float]]:
+def prefixes() -> dict[Case, tuple[float, float]]:
     with ProcessPoolExecutor(max_workers=2) as pool:
-        results = pool.map(_pair, *zip(*CASES, strict=True))
-        return dict(zip(CASES, results, strict=True))
+        return dict(zip(CASES, pool.map(_live_prefix, CASES), strict=True))
 
 
-@pytest.mark.parametrize("case", CASES, ids=[f"{c[0]}-{c[2]}-{c[1]:g}s" for c in CASES])
-def test_position_matches_radau(case: tuple[str, float, str],
-                                errors: dict[tuple[str, float, str], tuple[float, float]]
-                                ) -> None:
-    dx, dv = errors[case]
+IDS = [case_id(c) for c in CASES]
+
+
+@pytest.mark.parametrize("case", CASES, ids=IDS)
+def test_the_stored_reference_is_scipy_s(case: Case, prefixes) -> None:  # type: ignore[no-untyped-def]
+    dx, dv = prefixes[case]
+    print(f"{case}: live Radau over {PREFIX_S:g} s vs stored: |dx| {dx:.1e} m, |dv| {dv:.1e}")
+    assert dx <= PREFIX_M and dv <= PREFIX_M * 1e2
+
+
+@pytest.mark.parametrize("case", CASES, ids=IDS)
+def test_position_matches_radau(case: Case) -> None:
+    x, v = run(case, radau=False)
+    xs, vs = load(case)
+    assert len(x) == len(xs)
+    dx, dv = float(np.max(np.abs(x - xs))), float(np.max(np.abs(v - vs)))
     print(f"{case}: max |dx| = {dx:.3e} m, max |dv| = {dv:.3e} m/s")
     assert dx < BOUND_M
+
+
+def test_a_stored_reference_of_other_parameters_is_refused(tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """Each case has its own key, and a file whose key is not the case's is stale."""
+    assert len({radau_reference.key(c) for c in CASES}) == len(CASES)
+    case = CASES[0]
+    with np.load(radau_reference.path(case)) as data:
+        x, v = data["x"], data["v"]
+    monkeypatch.setattr(radau_reference, "DIR", tmp_path)
+    np.savez_compressed(radau_reference.path(case), x=x, v=v, key=np.array("0" * 16))
+    with pytest.raises(ValueError, match="stale"):
+        load(case)
 
 
 def test_sub_static_force_settles_on_the_creep_branch() -> None:
