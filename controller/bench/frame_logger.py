@@ -6,10 +6,18 @@ A BLF file is checkpointed every `CHECKPOINT_S`: the frames buffered so far go o
 container and the file header is rewritten with the real start time, the frame count and
 the size, so the file reads back with `can.LogReader` even after the logger is killed,
 missing at most the frames of the last second.
+
+A write that fails (ENOSPC: the disk full, EIO, ...) ends the logger, named: the file is
+cut back to its last checkpoint (it reads back with `can.LogReader`, every frame up to
+then), one line on stderr and `error` in logger.json name the errno and the file, and the
+exit code is 1; the harness stops the run then (`controller.bench.hil.supervise`).
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import io
 import os
 import signal
 import threading
@@ -33,38 +41,99 @@ class LoggerSummary:
     cpu_user_s: float
     cpu_sys_s: float
     wall_s: float
+    error: str | None = None  # the log stopped: ``ENOSPC (...) writing FILE``
+    frames_kept: int | None = None  # BLF: frames in the file as it stands (None: all)
 
 
 CHECKPOINT_S = 1.0
 
 
+def write_error(exc: OSError, path: str | os.PathLike[str]) -> str:
+    """``ENOSPC (No space left on device) writing PATH``: the errno's name, its text and
+    the file (as the records writer names it, `controller.runtime.records`)."""
+    name = errno.errorcode.get(exc.errno or 0, f"errno {exc.errno}")
+    return f"{name} ({exc.strerror or exc}) writing {path}"
+
+
+class _WholeWrites(io.FileIO):
+    """An unbuffered file whose `write` writes all of its bytes or raises (a short write
+    on a filling disk is retried, so the next one raises ENOSPC): no bytes held in a
+    buffer that a later flush would try again."""
+
+    def write(self, data) -> int:  # type: ignore[no-untyped-def, override]
+        view = memoryview(data).cast("B")
+        done = 0
+        while done < len(view):
+            done += super().write(view[done:]) or 0
+        return done
+
+
 class CheckpointedBLFWriter(can.BLFWriter):
-    """python-can's BLF writer whose file is complete at every `checkpoint`."""
+    """python-can's BLF writer whose file is complete at every `checkpoint`, and cut back
+    to the last one when a write fails (`error` names it; later frames are counted in
+    `dropped`, not written)."""
 
     def __init__(self, path: Path, **kwargs: object) -> None:
-        super().__init__(path, **kwargs)  # type: ignore[arg-type]
+        self.path = Path(path)
+        self.error: str | None = None
+        self.dropped = 0
+        self.kept = 0  # frames in the file up to its last checkpoint
         self._lock = threading.Lock()
+        fh = _WholeWrites(self.path, "w")
+        try:
+            super().__init__(fh, **kwargs)  # type: ignore[arg-type]
+        except OSError as exc:  # the header did not fit: nothing to keep
+            fh.close()
+            raise OSError(exc.errno, write_error(exc, self.path)) from None
+        self._good = self.file.tell()  # the header alone: an empty log
 
     def on_message_received(self, msg: can.Message) -> None:
         with self._lock:
-            super().on_message_received(msg)
+            if self.error is not None:
+                self.dropped += 1
+                return
+            try:
+                super().on_message_received(msg)
+            except OSError as exc:
+                self._failed(exc)
+
+    def _failed(self, exc: OSError) -> None:
+        """Name the error, cut the file back to its last checkpoint (header and frames
+        consistent there), drop what was buffered."""
+        self.error = write_error(exc, self.path)
+        self.dropped += self.object_count - self.kept
+        self._buffer, self._buffer_size = [], 0
+        with contextlib.suppress(OSError):
+            os.ftruncate(self.file.fileno(), self._good)
 
     def checkpoint(self) -> None:
         """Write the buffered frames as containers and rewrite the header in place."""
         with self._lock:
-            if self.file.closed:
+            if self.file.closed or self.error is not None:
                 return
-            while self._buffer_size > 0:
-                self._flush()
-            end = self.file.tell()
-            self.file.seek(0)
-            self._write_header(end)
-            self.file.seek(end)
-            self.file.flush()
+            try:
+                while self._buffer_size > 0:
+                    self._flush()
+                end = self.file.tell()
+                self.file.seek(0)
+                self._write_header(end)
+                self.file.seek(end)
+            except OSError as exc:
+                self._failed(exc)
+                return
+            self._good, self.kept = end, self.object_count
 
     def stop(self) -> None:
         with self._lock:
-            super().stop()
+            if self.error is None:
+                try:
+                    super().stop()
+                except OSError as exc:
+                    self._failed(exc)
+                else:
+                    self.kept = self.object_count
+                    return
+            self.file.close()
 
 
 def open_writer(out: Path) -> can.Listener:
@@ -76,7 +145,11 @@ def open_writer(out: Path) -> can.Listener:
 
 
 class LoggerError(RuntimeError):
-    """The logger's notifier thread failed (the log file may be incomplete)."""
+    """The logger's notifier thread failed, or its file stopped (the message names it)."""
+
+
+class LoggerStartError(LoggerError):
+    """The log file could not be opened: nothing was logged."""
 
 
 def log_frames(bus: can.BusABC, out: Path, summary: Path | None = None,
@@ -85,7 +158,12 @@ def log_frames(bus: can.BusABC, out: Path, summary: Path | None = None,
     until the bus was quiet for `drain_s`; the writer is stopped (BLF: last container and
     header flushed) and the bus shut down however it ends."""
     os.nice(10)  # the nodes' deadlines come first; a deep receive buffer absorbs the lag
-    writer = open_writer(out)
+    try:
+        writer = open_writer(out)
+    except OSError as exc:
+        bus.shutdown()
+        raise LoggerStartError(str(exc) if str(out) in str(exc) else write_error(exc, out)
+                               ) from None
     counts = {"frames": 0}
     last = [time.monotonic()]
 
@@ -108,7 +186,7 @@ def log_frames(bus: can.BusABC, out: Path, summary: Path | None = None,
         next_checkpoint = time.monotonic() + CHECKPOINT_S
         while not stopping:
             time.sleep(0.1)
-            if notifier.exception is not None:
+            if notifier.exception is not None or getattr(writer, "error", None):
                 break
             if checkpoint is not None and time.monotonic() >= next_checkpoint:
                 checkpoint()
@@ -116,16 +194,27 @@ def log_frames(bus: can.BusABC, out: Path, summary: Path | None = None,
         # Quiet for drain_s counted from the stop at the earliest: the notifier thread may
         # still hold queued frames it had no CPU for while the nodes were finishing.
         last[0] = max(last[0], time.monotonic())
-        while time.monotonic() - last[0] < drain_s:  # until the bus has been quiet
-            time.sleep(0.05)
+        while time.monotonic() - last[0] < drain_s and not getattr(writer, "error", None):
+            time.sleep(0.05)  # until the bus has been quiet (a stopped log: at once)
     finally:
         notifier.stop()  # stops the writer too: flushes the last BLF container, the header
         bus.shutdown()
     user, sys_ = cpu_times()
+    exc = notifier.exception
+    error = getattr(writer, "error", None) or (
+        write_error(exc, out) if isinstance(exc, OSError) else None)
     result = LoggerSummary("logger", counts["frames"], str(out), user, sys_,
-                           time.monotonic() - started)
+                           time.monotonic() - started, error, getattr(writer, "kept", None))
     if summary:
-        write_json(summary, result)
-    if notifier.exception is not None:
-        raise LoggerError(str(notifier.exception))
+        try:
+            write_json(summary, result)
+        except OSError as why:  # on the same full disk: the error line still names both
+            error = f"{error or 'frames logged'}; the summary not written: " \
+                    f"{write_error(why, summary)}"
+    if error is not None:
+        kept = f"; {result.frames_kept} frames kept, read back to the last checkpoint" \
+            if result.frames_kept is not None else ""
+        raise LoggerError(f"the frame log stopped: {error}{kept}")
+    if exc is not None:
+        raise LoggerError(str(exc))
     return result

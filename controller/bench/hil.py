@@ -194,8 +194,9 @@ class Session:
     def __init__(self, out: Path, transport: TransportKind = "auto", channel: str = "vcan0",
                  log_frames: bool = True, startup_timeout: float = STARTUP_S,
                  logger_grace: float = LOGGER_GRACE_S, fork: bool = True,
-                 setup: BusSetup | None = None) -> None:
+                 setup: BusSetup | None = None, frame_log: Path | None = None) -> None:
         self.out = Path(out)
+        self.frame_log = Path(frame_log) if frame_log is not None else self.out / LOG_FILE
         self.transport, self.channel = transport, channel
         self.log_frames = log_frames
         self.startup_timeout = startup_timeout
@@ -226,7 +227,7 @@ class Session:
         try:
             if self.log_frames:
                 self.logger = self.spawn("logger", ["-m", "controller", "log", "--out",
-                                                    str(self.out / LOG_FILE), "--summary",
+                                                    str(self.frame_log), "--summary",
                                                     str(self.out / "logger.json")])
         except BaseException:
             self.close()
@@ -240,10 +241,13 @@ class Session:
         """After `close`: raise `HilError` unless the frame logger exited cleanly."""
         if self.logger is None or self.logger_rc == 0:
             return
+        error = logger_error(self.out)
+        if error is not None:
+            raise HilError(f"the frame log stopped: {error}")
         how = (f"killed after the {self.logger_grace:g} s stop grace"
                if self.logger_rc in (-signal.SIGKILL, -signal.SIGABRT)
                else f"exit code {self.logger_rc}")
-        raise HilError(f"the frame logger did not finish ({how}): {self.out / LOG_FILE} may "
+        raise HilError(f"the frame logger did not finish ({how}): {self.frame_log} may "
                        f"be incomplete\n{self.logger.log_tail()}")
 
     def bus_args(self) -> list[str]:
@@ -312,6 +316,7 @@ class HilConfig:
     start_delay: float = 0.5  # s from the drive's start to tick 0 (real time)
     plot: bool = True
     log_frames: bool = True
+    frame_log: str | None = None  # the frame log's path (None: frames.blf beside the rest)
     inject: tuple[str, ...] = ()  # fault_injector.LIVE_FAULTS sent by a third process
     inject_count: int = 20  # per class
     inject_rate: float = 20.0  # injections per second
@@ -551,6 +556,9 @@ def supervise(sess: Session, cfg: HilConfig, drive: Child, ctrl: Child,
             what = "exited" if rc >= 0 else f"was killed by {signal.Signals(-rc).name}"
             if child is ctrl:
                 _await_safe_stop(drive, cfg)
+            if child is sess.logger and (error := logger_error(sess.out)) is not None:
+                raise HilError(f"the frame log stopped: {error}; stopped the run (both "
+                               "nodes at zero force)")
             raise HilError(f"{child.name} {what} (exit code {rc}) while the drive was still "
                            f"running; stopped the run\n{child.log_tail()}")
         if ctrl_done_at is not None and now - ctrl_done_at > DRIVE_END_GRACE_S:
@@ -630,11 +638,13 @@ def run_hil(cfg: HilConfig, out: str | Path, notice: Callable[[str], object] = p
 
 def record_errors(out: Path) -> dict[str, str]:
     """Node -> why its record stopped (``ENOSPC (...) writing FILE``), from the nodes'
-    summaries in `out` (those that wrote one and named an error)."""
+    summaries in `out` (those that wrote one and named an error); ``logger``: the frame
+    log's."""
     errors = {}
-    for node in ("drive", "controller"):
+    for node, key in (("drive", "record_error"), ("controller", "record_error"),
+                      ("logger", "error")):
         try:
-            error = read_json(out / f"{node}.json").get("record_error")
+            error = read_json(out / f"{node}.json").get(key)
         except (OSError, ValueError, AttributeError):
             continue
         if error:
@@ -642,12 +652,17 @@ def record_errors(out: Path) -> dict[str, str]:
     return errors
 
 
+def logger_error(out: Path) -> str | None:
+    """Why the frame log stopped (logger.json's ``error``), or None."""
+    return record_errors(out).get("logger")
+
+
 def _run_nodes(cfg: HilConfig, out: Path, notice: Callable[[str], object],
                progress: Callable[[float], None] | None, bus: BusSetup | None = None
                ) -> tuple[BusSetup, tuple[list[int], str], dict[str, int]]:
     n_cpu = os.cpu_count() or 1
     with Session(out, cfg.transport, cfg.channel, cfg.log_frames, cfg.startup_timeout,
-                 setup=bus) as sess:
+                 setup=bus, frame_log=Path(cfg.frame_log) if cfg.frame_log else None) as sess:
         assert sess.setup is not None
         if sess.setup.notice:
             notice(f"friction-hil hil: {sess.setup.notice}")
@@ -858,7 +873,7 @@ def collect(cfg: HilConfig, out: Path, setup: BusSetup, wall: float,
         frames=FramesInfo(d_sum.rx, c_sum.rx if c_sum else None, dict(d_sum.tx),
                           dict(c_sum.tx) if c_sum else {},
                           l_sum.frames if l_sum else None,
-                          LOG_FILE if cfg.log_frames else None),
+                          (cfg.frame_log or LOG_FILE) if cfg.log_frames else None),
         faults=FaultsInfo(list(c_sum.fault_events) if c_sum else [], d_sum.sto),
         cpu=CpuInfo(_cpu(d_sum), _cpu(c_sum), _cpu(l_sum)),
         bus_load=_bus_load(cfg, l_sum.frames if l_sum else 0, d_sum.loop_s),

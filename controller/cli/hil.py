@@ -25,7 +25,7 @@ from controller.cli.errors import (
 from controller.cli.progress import add_progress_argument, progress_for
 from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
 from controller.node import Limits, parse_overrun
-from controller.runtime.records import json_text
+from controller.runtime.records import OutputError, check_writable, json_text
 
 
 def add_hil_arguments(p: argparse.ArgumentParser) -> None:
@@ -48,6 +48,9 @@ def add_hil_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--out", default="out/hil", metavar="DIR",
                    help="output folder (an earlier run's files in it are removed once the "
                         "bus is up)")
+    g.add_argument("--frame-log", metavar="FILE", default=None,
+                   help=f"the frame log (BLF), e.g. on a disk of its own (default "
+                        f"OUT/{LOG_FILE}); a write that fails ends the run, named")
     g.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     g.add_argument("--stale-cycles", type=int, default=10, metavar="CYCLES",
                    help="controller: latch a fault after this many periods without valid "
@@ -92,6 +95,11 @@ def add_hil_arguments(p: argparse.ArgumentParser) -> None:
 def config_from_args(args: argparse.Namespace) -> HilConfig:
     scenario = scenario_from_args(args)
     check_out_dir(args.out, ("summary.json", "trace.csv", "trace.png", "timing.csv", LOG_FILE))
+    if args.frame_log is not None:
+        try:
+            check_writable(args.frame_log, "--frame-log")
+        except OutputError as exc:
+            raise CliError(str(exc)) from None
     try:
         limits = Limits(args.force_limit, args.x_min, args.x_max, args.v_max)
         overruns = tuple(parse_overrun(text) for text in args.overrun)
@@ -99,7 +107,7 @@ def config_from_args(args: argparse.Namespace) -> HilConfig:
                          args.cmd_timeout_cycles, limits, args.spin_us, args.timeout,
                          args.pin_cpus, args.rt_priority, args.start_delay, args.plot,
                          overruns=overruns, sentinel=args.sentinel, drive=args.drive,
-                         node_id=args.node_id)
+                         node_id=args.node_id, frame_log=args.frame_log)
     except ValueError as exc:
         raise CliError(str(exc)) from None
 
@@ -197,8 +205,8 @@ def cmd_hil(args: argparse.Namespace) -> int:
         print(format_hil(result.summary,
                          errors_before(result.trace, k) if k is not None else None,
                          cfg.scenario.n_steps))
-        print(f"wrote {result.out}/: {LOG_FILE}, timing.csv, trace.csv, summary.json"
-              + (", trace.png" if cfg.plot else ""))
+        print(f"wrote {result.out}/: {cfg.frame_log or LOG_FILE}, timing.csv, trace.csv, "
+              "summary.json" + (", trace.png" if cfg.plot else ""))
     return EXIT_FAULTED if result.summary.faulted else EXIT_OK
 
 

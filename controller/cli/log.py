@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
-from controller.bench.frame_logger import LoggerError, log_frames
+from controller.bench.frame_logger import LoggerError, LoggerStartError, log_frames
 from controller.bus.options import add_bus_arguments, bus_from_args
 from controller.bus.transport import RCVBUF_BYTES, TransportError
-from controller.cli.errors import CliError
+from controller.cli.errors import EXIT_FAULTED, EXIT_OK, CliError
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
@@ -30,6 +31,9 @@ def cmd_log(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     try:
         log_frames(bus, args.out, args.summary, args.ready, args.drain)
-    except LoggerError as exc:
+    except LoggerStartError as exc:  # nothing logged: exit 2
         raise CliError(str(exc)) from None
-    return 0
+    except LoggerError as exc:  # logged, then stopped (a full disk): exit 1, one line
+        print(f"python -m controller log: {exc}", file=sys.stderr)
+        return EXIT_FAULTED
+    return EXIT_OK
