@@ -63,6 +63,7 @@ Mode = Literal["realtime", "lockstep"]
 #: The newest record rows kept in memory (tests, a post-mortem look); the record on disk
 #: has them all and the summary's statistics are streamed, so memory stays flat.
 ROWS_KEPT = 1024
+PENDING_MAX = 4096  # commands waiting for their interval (a drive this far behind drops)
 
 RECORD_COLUMNS = ("tick", "t", "x", "v", "z", "u_applied", "F", "cmd_tick", "late", "mode",
                   "wake_ns", "lateness_ns", "fb_tx_ns", "compute_ns", "cmd_rx_ns")
@@ -148,6 +149,8 @@ class DriveSummary(NodeSummary):
     rtt_us: LatencyStats | None = None
     commands_in_time: int = 0
     record_error: str | None = None  # the record stopped (ENOSPC ...): errno and file
+    end_reason: str = ""  # why the run ended before its last tick ("" : it did not)
+    commands_dropped: int = 0  # waiting commands dropped, the drive PENDING_MAX behind
 
 
 class Drive:
@@ -158,7 +161,11 @@ class Drive:
         self.rx = Receiver("drive", {frames.FEEDBACK_ID, frames.DRIVE_STATUS_ID}, log)
         self.clock = ClockMap()
         self.k = 0  # newest tick whose FEEDBACK was sent
-        self.pending: list[Command] = []  # valid commands newer than the applied one
+        #: Valid commands newer than the applied one, in arrival order (so in tick order:
+        #: each is newer than the one before); at most PENDING_MAX (a drive that far behind
+        #: its schedule drops the oldest, counted in `dropped_commands`).
+        self.pending: deque[Command] = deque(maxlen=PENDING_MAX)
+        self.dropped_commands = 0
         self.applied: Command | None = None
         self.newest_tick = -1  # newest command tick accepted (for the stale check)
         self.streak = 0  # consecutive intervals without a new command
@@ -196,6 +203,11 @@ class Drive:
             return
         self.newest_tick = tick
         arrival = self.clock.to_mono_ns(msg.timestamp) if msg.timestamp else now_ns()
+        if len(self.pending) == PENDING_MAX:
+            if not self.dropped_commands:
+                log.error("drive: %d commands waiting: the drive is that many periods "
+                          "behind its schedule; dropping the oldest (counted)", PENDING_MAX)
+            self.dropped_commands += 1
         self.pending.append(Command(tick, cmd.force, arrival))
 
     # ---------------------------------------------------------------- deciding
@@ -211,12 +223,19 @@ class Drive:
                 log.warning("drive: re-armed at tick %d (SIGUSR1)", k)
             self.sto, self.streak, self.controller_stopped = False, 0, False
             self.mode = frames.Mode.RUN if self.applied else frames.Mode.INIT
-        eligible = [c for c in self.pending  # answering up to tick k, in time
-                    if c.tick <= k and (deadline_ns is None or c.arrival_ns <= deadline_ns)]
-        fresh = bool(eligible)
-        if fresh:
-            self.applied = eligible[-1]
-            self.pending = [c for c in self.pending if c.tick > self.applied.tick]
+        # The commands answering up to tick k that arrived in time are a prefix of
+        # `pending` (tick and arrival order agree): the newest of them applies, the older
+        # ones are dropped. O(1) a tick: before, two scans of the whole list, which grew
+        # with the drive's lag behind its schedule and so made it later still (a loaded
+        # machine: 4 ms a tick and 134 s behind after 4 minutes at 1 kHz, the list
+        # growing 100 B a tick).
+        pending, chosen = self.pending, None
+        while pending and pending[0].tick <= k and (
+                deadline_ns is None or pending[0].arrival_ns <= deadline_ns):
+            chosen = pending.popleft()
+        fresh = chosen is not None
+        if chosen is not None:
+            self.applied = chosen
             self.streak = 0
             if self.mode is frames.Mode.INIT:
                 self.mode = frames.Mode.RUN
@@ -261,6 +280,14 @@ class Drive:
 # ------------------------------------------------------------------------ the loop
 
 
+BUS_FAIL_S = 1.0  # receive errors this long without a good receive between: the bus is gone
+
+
+class BusFailed(Exception):
+    """The bus kept failing for BUS_FAIL_S: the run ends (force 0 by then: command
+    timeout), exit code 1."""
+
+
 def record_failed(error: str) -> None:
     """A drive's record stopped (ENOSPC ...): one line; the run goes on, exit code 1."""
     log.error("drive: the record stopped: %s; the run goes on, exit code 1", error)
@@ -287,6 +314,10 @@ class DriveNode:
         self.t_start = time.monotonic()
         self.loop_s = 0.0
         self.stopped_early = False
+        self.end_reason = ""
+        self.tx_errors = 0
+        self.recv_failing_since: int | None = None  # first of consecutive recv errors
+        self.recv_error = ""
 
     def warm_up(self) -> None:
         """Run every per-tick code path once off the bus, so tick 0 is not slower."""
@@ -307,8 +338,14 @@ class DriveNode:
             self.record = RecordStream(path, RECORD_COLUMNS, on_error=record_failed)
 
     def _send(self, frame: frames.Frame, name: str) -> None:
-        self.bus.send(can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
-                                  is_extended_id=False))
+        try:
+            self.bus.send(can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
+                                      is_extended_id=False))
+        except (can.CanError, OSError) as exc:  # counted, a line (the first 20)
+            self.tx_errors += 1
+            if self.tx_errors <= 20:
+                log.warning("drive: cannot send %s: %s", name, recv_error_text(exc))
+            return
         self.tx_counts[name] += 1
 
     def _poll(self, timeout: float) -> None:
@@ -320,12 +357,24 @@ class DriveNode:
     def _recv(self, timeout: float) -> can.Message | None:
         """`bus.recv`; a receive error (a datagram that is no CAN frame, the interface
         down) is counted as rejected RecvError and logged in one line, never a traceback:
-        the drive's own supervision (command timeout: safe torque off) covers a bus gone."""
+        the drive's own supervision (command timeout: safe torque off) covers a bus gone,
+        and errors lasting BUS_FAIL_S end the run (`BusFailed`, exit code 1)."""
         try:
-            return self.bus.recv(timeout)
+            msg = self.bus.recv(timeout)
         except (can.CanError, OSError) as exc:
-            self.drive.rx.reject("RecvError", f"bus receive failed: {recv_error_text(exc)}")
+            self.recv_error = recv_error_text(exc)
+            self.drive.rx.reject("RecvError", f"bus receive failed: {self.recv_error}")
+            now = now_ns()
+            if self.recv_failing_since is None:
+                self.recv_failing_since = now
+            elif now - self.recv_failing_since > BUS_FAIL_S * 1e9:
+                raise BusFailed(f"the bus failed: receive errors for {BUS_FAIL_S:g} s, "
+                                f"last: {self.recv_error}") from None
+            else:
+                time.sleep(min(timeout, 0.001))  # a persistent error: do not spin
             return None
+        self.recv_failing_since = None
+        return msg
 
     def _publish(self, k: int, s: PlantState) -> int:
         """FEEDBACK(k) (and DRIVE_STATUS on its phase); returns the instant just before
@@ -395,6 +444,11 @@ class DriveNode:
         except Stop:
             self.stopped_early = True
             log.warning("drive: stopped by signal after %d of %d ticks", self.ticks, n)
+        except BusFailed as exc:
+            self.stopped_early = True
+            self.end_reason = str(exc)
+            log.error("drive: %s; the run ends after %d of %d ticks (force 0), exit code 1",
+                      exc, self.ticks, n)
         finally:
             self.loop_s = time.monotonic() - t0
 
@@ -415,10 +469,13 @@ class DriveNode:
         user, sys_ = cpu_times()
         return DriveSummary(
             node="drive", rate_hz=self.cfg.rate_hz, stopped_early=self.stopped_early,
-            final_mode=self.drive.mode.name, rx=self.drive.rx.stats, tx=dict(self.tx_counts),
+            final_mode=self.drive.mode.name, rx=self.drive.rx.stats,
+            tx={**self.tx_counts, "errors": self.tx_errors} if self.tx_errors
+            else dict(self.tx_counts),
             compute_us=self.compute.stats(), cpu_user_s=user, cpu_sys_s=sys_,
             loop_s=self.loop_s, wall_s=time.monotonic() - self.t_start,
             mode=self.cfg.mode, ticks=self.ticks, ticks_planned=self.cfg.n_ticks,
+            end_reason=self.end_reason, commands_dropped=self.drive.dropped_commands,
             deadline_misses=self.misses, late_ticks=list(self.late_ticks),
             sto=self.drive.sto_event, wakeup_lateness_us=self.lateness.stats(),
             rtt_us=self.rtt.stats(), commands_in_time=self.in_time,
@@ -434,6 +491,7 @@ class DriveNode:
             log.info("%s", line)
 
     def exit_code(self) -> int:
-        """1 if the drive went to safe torque off during the run, else 0."""
-        return 1 if self.drive.sto_events or (self.record is not None and
-                                              self.record.error) else 0
+        """1 if the drive went to safe torque off during the run, its bus failed or its
+        record stopped, else 0."""
+        return 1 if self.drive.sto_events or self.end_reason or (
+            self.record is not None and self.record.error) else 0

@@ -37,8 +37,9 @@ PROFILE = "friction-hil"
 #: A silence this long (in periods) makes the 8-bit tick ambiguous (half its modulus).
 RESYNC_PERIODS = TICK_MODULUS // 2
 #: A FEEDBACK may be this many periods further ahead than the time between its kernel
-#: timestamp and the previous valid one's (send jitter of the two); beyond, the drive
-#: could not have sent it (its tick advances one a period): it is a second sender's.
+#: timestamp and the previous valid one's (send jitter of the two) and, in real time,
+#: than the drive's clock (`OwnDrive.drive_origin`); beyond both, the drive could not have
+#: sent it (its tick advances one a period): it is a second sender's.
 MAX_LEAD_PERIODS = 3
 TELEMETRY_KEYS = {frames.TelemetryItem.B_HAT: "b_hat", frames.TelemetryItem.ALPHA0_HAT:
                   "alpha0_hat", frames.TelemetryItem.ALPHA1_HAT: "alpha1_hat",
@@ -82,6 +83,10 @@ class OwnDrive:
         self.next_heartbeat_ns: int | None = None
         self.tx_errors = 0
         self.last_valid_stamp: float | None = None  # kernel timestamp of that FEEDBACK
+        #: The drive's clock as its FEEDBACK shows it: the least (kernel timestamp - tick
+        #: x period) of the valid ones [s]; a real-time drive sends tick k no earlier than
+        #: this plus k periods (a late frame and the burst that catches up never earlier).
+        self.drive_origin: float | None = None
 
     @property
     def stats(self) -> RxStats:
@@ -224,6 +229,10 @@ class OwnDrive:
             if tick is None or self._ahead_of_the_drive(tick, msg, result):
                 return None
             self.last_valid_stamp = msg.timestamp or None
+            if msg.timestamp:
+                offset = msg.timestamp - tick * self.period_ns * 1e-9
+                self.drive_origin = offset if self.drive_origin is None else min(
+                    self.drive_origin, offset)
             self.invalid_streak = 0
             self.last_valid_ns = rx_ns
             self.tick = tick
@@ -234,16 +243,23 @@ class OwnDrive:
         return None
 
     def _ahead_of_the_drive(self, tick: int, msg: can.Message, result: object) -> bool:
-        """A FEEDBACK further ahead than the kernel timestamps allow (more than
-        MAX_LEAD_PERIODS beyond the periods since the previous valid one) is not the
-        drive's: rejected (Ahead), taken back from the counter check, a named peer fault;
-        the tick never jumps to it. (Frames without a kernel timestamp are not bounded.)"""
+        """A FEEDBACK further ahead than the kernel timestamps allow is not the drive's:
+        rejected (Ahead), taken back from the counter check, a named peer fault; the tick
+        never jumps to it. Ahead: more than MAX_LEAD_PERIODS beyond the periods since the
+        previous valid FEEDBACK and, in real time, beyond the drive's clock
+        (`drive_origin`): a drive that sent the previous one late and catches up is behind
+        its clock, never ahead of it (before, such a burst after a 30 ms stall was taken
+        for a second sender). (Frames without a kernel timestamp are not bounded.)"""
         prev = self.last_valid_stamp
         if self.tick is None or prev is None or not msg.timestamp or tick <= self.tick + 1:
             return False
         periods = (msg.timestamp - prev) * 1e9 / self.period_ns
         if tick - self.tick <= periods + MAX_LEAD_PERIODS:
             return False
+        if self.wall_clock_ticks and self.drive_origin is not None:
+            clock = (msg.timestamp - self.drive_origin) * 1e9 / self.period_ns
+            if tick <= clock + MAX_LEAD_PERIODS:
+                return False  # behind the drive's clock: the drive catching up
         self.rx.alive.undo(result)  # type: ignore[arg-type]
         s = self.rx.stats
         s.accepted -= 1

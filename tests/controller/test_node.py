@@ -421,6 +421,86 @@ def test_a_foreign_feedback_tick_is_a_named_fault_and_the_tick_never_jumps() -> 
         w.close()
 
 
+def test_a_drive_that_catches_up_after_a_late_frame_is_not_a_second_sender() -> None:
+    """Found by a 10-minute run at 1 kHz on a loaded machine: the drive sent tick 49
+    26 periods late (its stamp at tick 75's time), then skipped to the wall clock's tick
+    110. Before: "110 is 61 ahead of 49 35 periods after it", PEER_FAULT, and every
+    FEEDBACK after it rejected the same way (the controller stuck, one warning a frame).
+    Now the drive's clock (the least stamp - tick x period seen) bounds it: 110 at 110
+    is on time, accepted with 60 lost; a stranger's 200 just after is still Ahead."""
+    w = Wire(stale_cycles=100)
+
+    def feedback(tick: int, stamp_tick: float) -> None:
+        frame = frames.encode_feedback(frames.Feedback(0.0, 0.0, tick % 256))
+        msg = can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
+                          is_extended_id=False, timestamp=1000.0 + stamp_tick * 1e-3)
+        w.node.on_message(msg, w.t0 + round(stamp_tick * PERIOD_NS))
+
+    try:
+        for k in range(49):
+            feedback(k, k + 0.2)  # 0.2 periods of latency
+        feedback(49, 75.2)  # late
+        feedback(110, 110.3)  # the drive on its clock again
+        assert w.node.tick == 110 and not w.node.latched
+        assert w.node.rx.stats.rejected == {} and w.node.rx.stats.lost == 60
+        feedback(200, 111.0)  # a second sender's
+        assert w.node.tick == 110 and w.node.latched is frames.Fault.PEER_FAULT
+        assert "(FEEDBACK tick 200 is 90 ahead of 110" in w.node.fault_events[0].reason
+    finally:
+        w.close()
+
+
+def test_a_third_partys_feedback_on_a_real_bus_is_rejected_by_name() -> None:
+    """Issue 15 on the own-frames profile, as the CiA 402 tests do it: the node runs on
+    python-can's virtual bus against a drive thread sending FEEDBACK a period apart, and
+    a raw client on the same bus sends one valid FEEDBACK (codec, CRC and counter right)
+    with tick 150 while the drive is near tick 40. The node latches PEER_FAULT naming the
+    second sender, its tick never reaches 150 (every row's tick is one the drive sent),
+    and it commands zero force from then on; exit code 1."""
+    from controller.node import RESYNC_PERIODS
+
+    channel = f"node-test-{next(_CHANNELS)}"
+    bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    drive_bus = can.Bus(interface="virtual", channel=channel)
+    stranger = can.Bus(interface="virtual", channel=channel)
+    n = 80
+    node = ControllerNode(bus, NodeConfig(ControlSpec("ramp", "pid", 1000.0), ticks=n,
+                                          stale_cycles=RESYNC_PERIODS - 1, idle_exit=5.0))
+    forces: list[tuple[int, float]] = []
+
+    def drive() -> None:
+        t0 = time.monotonic() + 0.05
+        for k in range(n):
+            time.sleep(max(0.0, t0 + k * 1e-3 - time.monotonic()))
+            drive_bus.send(_feedback_msg(k))
+            if k == 40:
+                stranger.send(_feedback_msg(150))
+            msg = drive_bus.recv(0.0)
+            while msg is not None:
+                frame = frames.decode_can(msg)
+                if isinstance(frame, frames.ForceCommand):
+                    forces.append((frame.tick, frame.force))
+                msg = drive_bus.recv(0.0)
+
+    feeder = threading.Thread(target=drive, daemon=True)
+    feeder.start()
+    try:
+        node.run()
+        feeder.join(10)
+        ev = node.fault_events
+        assert ev and ev[0].fault == "PEER_FAULT" and ev[0].reason.startswith(
+            "a FEEDBACK the drive could not have sent (FEEDBACK tick 150 is "), ev
+        assert "a second sender on the bus" in ev[0].reason
+        assert node.rx.stats.rejected.get("Ahead") == 1
+        ticks = [r[0] for r in node.rows]
+        assert max(ticks) == n - 1 and ticks == sorted(ticks) and 150 not in ticks
+        assert all(u == 0.0 for k, u in forces if k > ev[0].tick)
+        assert node.exit_code() == 1
+    finally:
+        for b in (bus, drive_bus, stranger):
+            b.shutdown()
+
+
 def test_the_task_starts_where_the_axis_stands() -> None:
     """A real axis stands wherever it stands: the reference is relative to the position
     read at tick 0, and the trace's desired positions are absolute."""
