@@ -263,6 +263,7 @@ class RecordStream:
         self.path.unlink(missing_ok=True)
         self._fh = open(self.part, "wb", buffering=0)  # noqa: SIM115 (closed by `close`)
         self._good = 0  # bytes on disk, up to the end of the last complete row
+        self._kept = 0  # rows of a failed write that reached the file whole
         self._queued: list[Sequence[object]] = []
         self._text: list[str] = []
         self._last = self.clock()
@@ -279,16 +280,22 @@ class RecordStream:
         self._queued.append(row)
 
     def _write(self, text: str) -> bool:
-        """All of `text` to the file, or (on an OSError) the file cut back to what was
-        complete before it, the error recorded; False then."""
+        """All of `text` to the file, or (on an OSError) the file cut back to its last
+        complete row (those of `text` that reached the disk before it filled are kept,
+        counted in `_kept`), the error recorded; False then."""
         data = text.encode()
         view = memoryview(data)
+        done = 0
+        self._kept = 0
         try:
-            while view:
-                view = view[self._fh.write(view):]
+            while done < len(data):
+                done += self._fh.write(view[done:]) or 0
         except OSError as exc:
             name = errno.errorcode.get(exc.errno or 0, f"errno {exc.errno}")
             self.error = f"{name} ({exc.strerror or exc}) writing {self.part}"
+            whole = data.rfind(b"\n", 0, done) + 1  # the rows that reached the file whole
+            self._kept = data.count(b"\n", 0, whole)
+            self._good += whole
             try:
                 self._fh.truncate(self._good)
                 self._fh.seek(self._good)
@@ -323,7 +330,8 @@ class RecordStream:
             if self._write("".join(self._text)):
                 self.rows_written += len(self._text)
             else:
-                self.rows_dropped += len(self._text)
+                self.rows_written += self._kept
+                self.rows_dropped += len(self._text) - self._kept
             self._text = []
         self._last = self.clock()
 

@@ -103,3 +103,30 @@ def test_a_drive_far_behind_its_schedule_holds_at_most_pending_max_commands() ->
     assert (force, tick, late) == (0.0, 3000, True) and drive.pending[0].tick == 3001
     force, tick, late = drive.decide(n - 1, drive.pending[-1].arrival_ns)
     assert tick == n - 1 and not late and not drive.pending
+
+
+def test_a_full_disk_under_the_record_names_enospc_and_the_rows_read_back(
+        tmp_path: Path) -> None:
+    """Issue 15 item 6 on the own drive, on a real full filesystem (a 64 KiB tmpfs, root):
+    the record stops with ENOSPC and the file named in the summary (written elsewhere),
+    the drive runs every tick, the record reads back every complete row written before
+    the disk filled, and the exit code is 1."""
+    from controller.runtime.records import read_json
+    from tests.disk_full import small_disk
+
+    channel = f"drive-node-{time.monotonic_ns()}"
+    bus = can.Bus(interface="virtual", channel=channel)
+    node = DriveNode(bus, DriveConfig(rate_hz=1000.0, duration=1.5, cmd_timeout_cycles=5000))
+    with small_disk(tmp_path / "disk") as disk:
+        node.open_record(disk / "drive.csv")
+        try:
+            node.run()
+            node.finish(tmp_path / "drive.json")
+        finally:
+            bus.shutdown()
+        err = read_json(tmp_path / "drive.json")["record_error"]
+        assert err == f"ENOSPC (No space left on device) writing {disk / 'drive.csv.part'}"
+        back = read_float_columns(disk / "drive.csv")["tick"]
+    assert node.ticks == 1500 and 0 < len(back) < 1500
+    assert back == [float(k) for k in range(len(back))]
+    assert node.exit_code() == 1

@@ -332,3 +332,21 @@ def test_a_conflicting_rpdo_that_overrides_disable_operation_is_a_fault() -> Non
     assert b.master.state is State.OPERATION_ENABLED  # what it saw after disable operation
     assert any(e.code == cia402.ERR_COMMUNICATION for e in b.drive.drive.emcy)
     b.assert_drive_safe()
+
+
+def test_rows_are_not_retained_by_the_master_or_the_drive() -> None:
+    """Issue 15 item 4 on the CiA 402 profile (before, every record row of both nodes was
+    also kept in memory): 1500 lockstep cycles, both nodes keep only their newest
+    ROWS_KEPT rows; the counts and the streamed statistics cover all of them."""
+    from controller.node import ROWS_KEPT
+    from plant_emulator.cia402_node import ROWS_KEPT as DRIVE_ROWS_KEPT
+
+    b = Bench(ticks=1500)
+    b.run()
+    assert not b.node.fault_events, b.reasons()
+    s = b.node.summary()
+    assert s.cycles == 1500 and s.turnaround_us is not None and s.turnaround_us.n == 1500
+    assert len(b.node.rows) == ROWS_KEPT < 1500 and b.node.rows[-1][0] == 1499
+    d = b.drive.summary()
+    assert d.ticks >= 1500 and len(b.drive.rows) == DRIVE_ROWS_KEPT < d.ticks
+    assert b.drive.rows[-1][0] == d.ticks - 1
