@@ -9,13 +9,15 @@ import time
 from pathlib import Path
 
 import can
+import pytest
 
 from controller.runtime.records import read_float_columns
 from plant_emulator.node import BUS_FAIL_S, ROWS_KEPT, DriveConfig, DriveNode
 from tests.udp_datagram import dlc10_datagram, send_datagram, udp_settings
 
 
-def test_a_malformed_datagram_is_counted_and_the_drive_runs_every_tick() -> None:
+def test_a_malformed_datagram_is_counted_and_the_drive_runs_every_tick(
+        caplog: pytest.LogCaptureFixture) -> None:
     """A "frame" of DLC 10 on the udp bus (python-can raises out of recv): one rejected
     RecvError, one log line, and every tick runs; no safe torque off, exit code 0."""
     settings = udp_settings()
@@ -30,6 +32,8 @@ def test_a_malformed_datagram_is_counted_and_the_drive_runs_every_tick() -> None
         bus.shutdown()
     assert node.ticks == 80 and not node.end_reason
     assert node.drive.rx.stats.rejected == {"RecvError": 1}
+    lines = [r.message for r in caplog.records if "RecvError" in r.message]
+    assert len(lines) == 1 and "bus receive failed: CanOperationError" in lines[0], lines
     assert node.exit_code() == 0
 
 
