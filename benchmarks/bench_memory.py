@@ -30,9 +30,12 @@ RSS [MB] every 60 s (t = 0, 60, ..., 600 s):
       +0.0 / +0.0 MB after minute 1, within the budget. 594 010 controller cycles; a
       host stall of 50 cycles at 6 s latched the controller's fault and the drive's safe
       torque off, after which both ran on at zero force, recording every cycle.
-  cia402, real time: no verdict. Its session ends at the first fault, and a host stall
-      of 50 ms or more is one: at 24 s (normal scheduling: SYNC lost), at 5 s (SCHED_FIFO
-      10: FEEDBACK_STALE), each time before the second sample.
+  cia402, real time: no 10-minute verdict. Its session ends at the first fault, and a
+      host stall of 50 ms or more is one: at 24 s (normal scheduling: SYNC lost), at 5 s
+      (SCHED_FIFO 10: FEEDBACK_STALE), at 432 s (SCHED_FIFO 10: SYNC lost). The last
+      one up to then, every 60 s: drive 39.4 40.5 40.5 40.5 40.5 40.5 40.5 40.5,
+      controller 49.4 49.7 49.7 49.7 49.7 49.7 49.7 49.7 (432 226 cycles; +0.0 / +0.0
+      MB from minute 1 to minute 7).
   cia402, ``--lockstep`` (10 min of wall time, 948 535 cycles, 1.6 times a 10-minute
       run at 1 kHz): drive 39.5 41.0 41.1 41.0 41.1 41.1 41.1 41.1 41.1 40.6 41.2;
       controller 48.6 49.1 49.1 50.1 50.3 50.2 50.3 50.3 50.3 49.1 50.4: +0.2 / +1.3 MB,
