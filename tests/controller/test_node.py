@@ -287,8 +287,10 @@ def test_a_malformed_datagram_is_counted_and_the_run_goes_on() -> None:
     recv): one rejected RecvError, one log line, the run completes all its ticks."""
     settings = udp_settings()
     bus, probe = can.Bus(**settings), can.Bus(**settings)
+    # the tick follows the FEEDBACK (not the wall clock): a feeder thread held off 10 ms on
+    # a loaded machine latched FEEDBACK_STALE at tick 14 in CI, which is not what this is about
     node = ControllerNode(bus, NodeConfig(ControlSpec("ramp", "pid", 1000.0), ticks=20,
-                                          idle_exit=2.0))
+                                          idle_exit=30.0, wall_clock_ticks=False))
 
     def feed() -> None:
         for k in range(20):

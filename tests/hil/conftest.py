@@ -95,6 +95,38 @@ def _guest_pace() -> GuestPace | None:
 
 
 PACE = _guest_pace()
+
+#: In the guest (the HIL machine, thrown away after the run) the kernel's softirq threads
+#: go to SCHED_FIFO at this priority, above the nodes' 10 and below the sentinels' 99, as
+#: real-time set-ups of a stock (non-PREEMPT_RT) kernel do: frame delivery on vcan0 runs
+#: in softirq context, and when it overruns (often under TCG) the rest is deferred to
+#: ksoftirqd, a SCHED_OTHER thread that waits behind every other task. Both nodes then
+#: stall together while the sentinels see a free CPU (CI: ticks 3-9 of a 10 Hz run up to
+#: 216 ms late, no platform gap over them).
+SOFTIRQ_PRIORITY = 50
+
+
+def _softirq_threads_to_fifo() -> str:
+    """ksoftirqd/N -> SCHED_FIFO SOFTIRQ_PRIORITY; what was done, in words."""
+    done, failed = [], []
+    for comm in Path("/proc").glob("[0-9]*/comm"):
+        try:
+            name = comm.read_text().strip()
+        except OSError:
+            continue
+        if not name.startswith("ksoftirqd/"):
+            continue
+        try:
+            os.sched_setscheduler(int(comm.parent.name), os.SCHED_FIFO,
+                                  os.sched_param(SOFTIRQ_PRIORITY))
+            done.append(name)
+        except OSError as exc:
+            failed.append(f"{name}: {exc.strerror}")
+    return (f"guest: {', '.join(done) or 'no ksoftirqd'} at SCHED_FIFO {SOFTIRQ_PRIORITY}"
+            + (f" (failed: {'; '.join(failed)})" if failed else ""))
+
+
+SOFTIRQ_NOTE = _softirq_threads_to_fifo() if IN_GUEST and os.geteuid() == 0 else ""
 _START = time.monotonic()
 
 
@@ -146,7 +178,8 @@ def pytest_report_header(config: pytest.Config) -> list[str]:
     if PACE is None:
         return []
     forced = os.environ.get("FRICTION_HIL_RATE")
-    return [PACE.describe(float(forced) if forced else PACE.rate_hz, bool(forced))]
+    return [PACE.describe(float(forced) if forced else PACE.rate_hz, bool(forced)),
+            *([SOFTIRQ_NOTE] if SOFTIRQ_NOTE else [])]
 
 
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
@@ -163,5 +196,5 @@ def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
 
     if REPORT or _NOTES:
         terminalreporter.section("HIL figures")
-        for line in [*_NOTES[:1], *REPORT]:
+        for line in [*_NOTES[:1], *([SOFTIRQ_NOTE] if SOFTIRQ_NOTE else []), *REPORT]:
             terminalreporter.write_line(line)

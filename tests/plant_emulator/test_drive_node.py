@@ -52,7 +52,9 @@ def test_a_bus_that_keeps_failing_ends_the_drive_with_exit_1() -> None:
     node.run()
     took = time.monotonic() - t0
     closer.join()
-    assert took < 0.3 + BUS_FAIL_S + 1.0 and node.ticks < 2000
+    # ended by the failing bus, not by its 10 s duration (no wall-clock bound: the
+    # machine may be loaded; the end reason says why it ended)
+    assert took < 10.0 and node.ticks < 2000
     assert node.end_reason.startswith(f"the bus failed: receive errors for {BUS_FAIL_S:g} s"
                                       ", last: CanOperationError: Cannot operate on a closed "
                                       "bus"), node.end_reason
