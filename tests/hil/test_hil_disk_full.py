@@ -10,6 +10,7 @@ frame log and summary.json said only "the frame logger did not finish". About 4 
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import can
@@ -50,8 +51,11 @@ def test_a_full_disk_under_the_frame_log_ends_the_run_named_and_the_log_reads_ba
         with can.LogReader(blf) as reader:
             frames = list(reader)
     assert len(frames) == logger["frames_kept"] < logger["frames"]
+    # in the order received; the stamps are the kernel's, taken per sender as it delivers
+    # (two nodes on two CPUs): CI saw one frame 1.5 us older than the one before it
     stamps = [m.timestamp for m in frames]
-    assert stamps == sorted(stamps)
+    assert all(b - a > -1e-3 for a, b in itertools.pairwise(stamps)), stamps
+    assert not frames or stamps[-1] - stamps[0] < 120.0
     assert not frames or CYCLIC[drive] in {m.arbitration_id for m in frames}
     ctrl_log = (out / "controller.log").read_text()
     assert SAFE[drive] in ctrl_log, ctrl_log[-2000:]
