@@ -103,14 +103,20 @@ def test_the_two_node_commands_run_together_on_a_bus(hil_env, tmp_path) -> None:
     assert "LATCHED FAULT" not in outs[0][1] and "SAFE TORQUE OFF" not in outs[1][1]
 
 
-def test_make_bench_hil_runs(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
-    line = next(c for c in make_lines(REPO, "bench") if "bench_hil.py" in c)
+def _run_bench_line(line: str, hil_env, tmp_path):  # type: ignore[no-untyped-def]
+    """A `make bench` line on this suite's bus (at the guest's rate there); exit 0."""
     args = bench_argv(line)
     if hil_env.where == "guest":
         i = args.index("--rate")
         args[i + 1] = repr(hil_env.rate_hz)
     res = _run([*args, "--transport", hil_env.transport, "--out", str(tmp_path / "b")], REPO)
     assert res.returncode == 0, f"{shlex.join(args)}\n{res.stdout}\n{res.stderr}"
+    return res
+
+
+def test_make_bench_hil_runs(hil_env, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    line = next(c for c in make_lines(REPO, "bench") if "bench_hil.py" in c)
+    res = _run_bench_line(line, hil_env, tmp_path)
     assert "deadline misses:" in res.stdout and "side by side" in res.stdout
     assert "cia402" in res.stdout and sys.executable
 
@@ -119,12 +125,7 @@ def test_make_bench_rt_ratio_runs(hil_env, tmp_path) -> None:  # type: ignore[no
     """The platform alone (cyclictest, or the sentinel where it is not installed), then
     both profiles with the misses beside the platform's and the ratios."""
     line = next(c for c in make_lines(REPO, "bench") if "bench_rt_ratio.py" in c)
-    args = bench_argv(line)
-    if hil_env.where == "guest":
-        i = args.index("--rate")
-        args[i + 1] = repr(hil_env.rate_hz)
-    res = _run([*args, "--transport", hil_env.transport, "--out", str(tmp_path / "b")], REPO)
-    assert res.returncode == 0, f"{shlex.join(args)}\n{res.stdout}\n{res.stderr}"
+    res = _run_bench_line(line, hil_env, tmp_path)
     lines = res.stdout.splitlines()
     assert lines[0].startswith("platform (") and " over 1 ms " in lines[0], res.stdout
     for profile in ("friction-hil", "cia402"):
