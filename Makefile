@@ -9,8 +9,8 @@ STAMP := $(VENV)/.installed
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml setup.py plant_emulator/_lugre.c \
-		plant_emulator/ros3p.h plant_emulator/_lugre_batch.c controller/law/_batched.c
+$(STAMP): pyproject.toml setup.py plant_emulator/plant/_lugre.c \
+		plant_emulator/plant/ros3p.h plant_emulator/plant/_lugre_batch.c controller/law/_batched.c
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'

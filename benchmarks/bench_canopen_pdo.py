@@ -31,7 +31,7 @@ from pathlib import Path
 import can
 
 from controller.bench.hil import Session
-from controller.bus import eds
+from controller.bus.canopen import eds
 from controller.drives.canopen_setup import Cia402Settings
 from controller.drives.cia402 import Cia402Drive
 from controller.fixed.registry import ControlSpec

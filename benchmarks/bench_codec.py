@@ -2,10 +2,10 @@
 
     python benchmarks/bench_codec.py [--frames 20000]
 
-This project's DBC frames: the precompiled layouts (`controller.bus.frames`) against
+This project's DBC frames: the precompiled layouts (`controller.bus.own.frames`) against
 cantools' generic encode / decode of the same messages with the same checks (what the
 nodes used before).
-CiA 402 PDOs: the precompiled struct codecs (`controller.bus.pdo`) against the canopen
+CiA 402 PDOs: the precompiled struct codecs (`controller.bus.canopen.pdo`) against the canopen
 library's PdoMap path (set each mapped variable, read each back from a received frame),
 on the CST mapping of the project's EDS. Best of three runs, microseconds per frame.
 """
@@ -19,9 +19,10 @@ from collections.abc import Callable
 import can
 import canopen
 
-from controller.bus import eds, frames
-from controller.bus.crc import frame_crc
-from controller.bus.dbc import DB
+from controller.bus.canopen import eds
+from controller.bus.own import frames
+from controller.bus.own.crc import frame_crc
+from controller.bus.own.dbc import DB
 
 
 def _us(fn: Callable[[], object], n: int) -> float:

@@ -24,7 +24,7 @@ from controller.analysis.identify_fit import identify
 from controller.bench.identify_hil import IdentifyHilError, run_identify_hil
 from controller.bench.identify_run import run_identification
 from controller.law.experiments import IdentifySettings, Window, plan_experiments
-from plant_emulator.params import PlantParams
+from plant_emulator.plant.params import PlantParams
 
 ISSUE = PlantParams(m=2.5, alpha0=0.6, alpha1=0.9, v0=3e-3, b=1.2)
 SHORT = IdentifySettings(n_speeds=6, ramp_rate=4.0, rest=0.2, presliding_periods=3)

@@ -18,8 +18,8 @@ import numpy as np
 from controller.bench.closed_loop import run_closed_loop
 from controller.law.pid import PID
 from controller.law.reference import Reference, task
-from plant_emulator.radau import RadauPlant
-from plant_emulator.stepper import Plant, PlantState
+from plant_emulator.plant.radau import RadauPlant
+from plant_emulator.plant.stepper import Plant, PlantState
 
 
 def main() -> None:

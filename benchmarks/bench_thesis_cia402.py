@@ -25,7 +25,7 @@ from controller.bench.scenario import Scenario
 from controller.fixed.registry import build_controller
 from controller.law.reference import Tone
 from controller.node import Limits
-from plant_emulator.stepper import Plant
+from plant_emulator.plant.stepper import Plant
 
 TASKS = (("ramp", Tone(0.01, 2.0)), ("step", Tone(0.02, 5.0)))
 LIMITS = Limits(force=40.0, x_min=-3.9, x_max=3.9, v_max=3.9)

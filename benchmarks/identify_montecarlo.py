@@ -50,7 +50,7 @@ def one(job: tuple[str, dict[str, float]]) -> dict[str, float]:
     from controller.analysis.identify_fit import identify
     from controller.bench.identify_run import run_identification
     from controller.law.experiments import Window, plan_experiments
-    from plant_emulator.params import PlantParams
+    from plant_emulator.plant.params import PlantParams
 
     profile, p = job
     plant = PlantParams(**p)

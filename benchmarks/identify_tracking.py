@@ -23,7 +23,7 @@ from controller.law.experiments import Window, plan_experiments
 from controller.law.params import ControllerParams
 from controller.law.reference import Tone
 from controller.runtime.overrides import apply_overrides
-from plant_emulator.params import PlantParams
+from plant_emulator.plant.params import PlantParams
 
 TASKS = (("ramp", Tone(0.01, 2.0)), ("sine", Tone(0.01, 2.0)), ("step", Tone(0.02, 5.0)))
 ISSUE = ["plant.m=2.5", "plant.alpha0=0.6", "plant.alpha1=0.9", "plant.v0=3e-3", "plant.b=1.2"]

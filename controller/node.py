@@ -33,8 +33,8 @@ from pathlib import Path
 
 import can
 
-from controller.bus import frames, schedule
-from controller.bus.receiver import recv_error_text
+from controller.bus.own import frames, schedule
+from controller.bus.own.receiver import recv_error_text
 from controller.bus.report import NodeSummary
 from controller.drives.base import Drive, Sample, WireRange, check_limits
 from controller.drives.own import RESYNC_PERIODS, WIRE, OwnDrive
@@ -152,7 +152,7 @@ class NodeConfig:
         if self.spec.rate_hz > schedule.MAX_LOOP_RATE_HZ:
             raise ValueError(f"rate {self.spec.rate_hz:g} Hz is above "
                              f"{schedule.MAX_LOOP_RATE_HZ:g} Hz, what the node loops and the "
-                             "bus can carry (controller.bus.schedule)")
+                             "bus can carry (controller.bus.own.schedule)")
         if self.ticks is not None and self.ticks < 1:
             raise ValueError(f"ticks must be >= 1, got {self.ticks!r}")
         if not 1 <= self.stale_cycles < RESYNC_PERIODS:

@@ -4,13 +4,13 @@
 #ifndef FC_CAN_PROFILE_H
 #define FC_CAN_PROFILE_H
 
-/* E2E CRC-8 SAE J1850 over [id & 0xFF, data 0..6] (controller/bus/crc.py) */
+/* E2E CRC-8 SAE J1850 over [id & 0xFF, data 0..6] (controller/bus/own/crc.py) */
 #define FC_CRC_POLY (29u)
 #define FC_CRC_INIT (255u)
 #define FC_CRC_XOROUT (255u)
 #define FC_CRC_CHECK (75u) /* of "123456789" */
 
-/* sequence counters (controller/bus/counters.py) */
+/* sequence counters (controller/bus/own/counters.py) */
 #define FC_TICK_MODULUS (256u) /* FEEDBACK.Tick, FORCE_CMD.Tick */
 #define FC_ALIVE_MODULUS (16u) /* Alive of the other frames */
 
@@ -41,7 +41,7 @@
 #define FC_USED_FEEDBACK (UINT64_C(0xFFFFFFFFFFFFFFFF))
 #define FC_USED_DRIVE_STATUS (UINT64_C(0xFFFF0F00000FFF0F))
 
-/* STATUS fault flags (controller.bus.frames.Fault): bit i = Flt_* at 8 + i */
+/* STATUS fault flags (controller.bus.own.frames.Fault): bit i = Flt_* at 8 + i */
 #define FC_FAULT_CMD_TIMEOUT (1u)
 #define FC_FAULT_FEEDBACK_STALE (2u)
 #define FC_FAULT_CRC_ERROR (4u)
@@ -81,7 +81,7 @@
 #define FC_PAGE_ALPHA1_HAT (2u)
 #define FC_PAGE_F_HAT (3u)
 
-/* schedule of the controller's frames, in control ticks: k % P == D (controller/bus/schedule.py) */
+/* schedule of the controller's frames, in control ticks: k % P == D (controller/bus/own/schedule.py) */
 #define FC_TELEMETRY_PERIOD (10u)
 #define FC_STATUS_PERIOD (10u)
 #define FC_STATUS_PHASE (5u)

@@ -1,5 +1,5 @@
 /* fc_cycle.c: receive validation, counters, CRC-8 and the controller's cycle on the wire
- * of dbc/friction_hil.dbc (see fc_cycle.h). Mirrors controller/bus/receiver.py,
+ * of dbc/friction_hil.dbc (see fc_cycle.h). Mirrors controller/bus/own/receiver.py,
  * frames.py, counters.py, crc.py, controller/node.py and controller/drives/own.py in
  * that order of checks; pack / unpack by cantools (fc_can.c). Integers only.
  */

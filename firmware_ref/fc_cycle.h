@@ -1,7 +1,7 @@
 /* fc_cycle.h: the controller's cyclic entry on the wire of dbc/friction_hil.dbc.
  *
  * fc_cycle takes the CAN frames received in one control period and returns the frames to
- * send: each frame is validated as controller/bus/receiver.py does (own IDs ignored; ID,
+ * send: each frame is validated as controller/bus/own/receiver.py does (own IDs ignored; ID,
  * DLC, CRC-8, reserved bits, ranges, then the per-ID counter), an accepted FEEDBACK runs
  * the cycle of controller/node.py with the friction-hil profile (controller/drives/own.py):
  * limits (position, velocity) -> fc_step -> force limit, a latched fault commanding zero
@@ -38,7 +38,7 @@ typedef struct {
     uint8_t data[8];
 } fc_can_frame_t;
 
-/* What the receiver decided (reason names of controller/bus/frames.py / receiver.py) */
+/* What the receiver decided (reason names of controller/bus/own/frames.py / receiver.py) */
 typedef enum {
     FC_RX_ACCEPTED = 0,
     FC_RX_IGNORED_OWN,
@@ -53,7 +53,7 @@ typedef enum {
     FC_RX_N_VERDICTS
 } fc_rx_verdict_t;
 
-/* Counter continuity (controller/bus/counters.py Continuity) */
+/* Counter continuity (controller/bus/own/counters.py Continuity) */
 typedef enum { FC_SEQ_FIRST = 0, FC_SEQ_OK, FC_SEQ_REPEATED, FC_SEQ_SKIPPED, FC_SEQ_OLDER } fc_seq_t;
 
 /* The receivable messages (the counters kept per ID) */

@@ -4,7 +4,7 @@
 
 The Python controller node (`controller.node.ControllerNode` with the friction-hil
 profile, `--arith fixed` adaptive compensator) is fed in lockstep, in this process: each
-period the plant (`plant_emulator.stepper.Plant`) is sampled into FEEDBACK(k), the
+period the plant (`plant_emulator.plant.stepper.Plant`) is sampled into FEEDBACK(k), the
 drive's DRIVE_STATUS goes out on its phase, invalid frames are injected on a fixed plan
 (bad CRC, wrong DLC, out of range, reserved bits, unknown and extended IDs, an own ID, a
 duplicate, an older tick, a lost FEEDBACK), each frame is handed to
@@ -36,7 +36,7 @@ from pathlib import Path
 
 import can
 
-from controller.bus import crc, frames
+from controller.bus.own import crc, frames
 from controller.fixed.c_cycle import limit_words as c_limit_words
 from controller.fixed.qformat import FX
 from controller.fixed.registry import ControlSpec
@@ -45,7 +45,7 @@ from controller.law.params import ControllerParams
 from controller.law.reference import Tone
 from controller.node import ControllerNode, Limits, NodeConfig
 from controller.runtime.timing import gc_paused, now_ns
-from plant_emulator.stepper import Plant, PlantState
+from plant_emulator.plant.stepper import Plant, PlantState
 
 OUT = Path(__file__).resolve().parent / "frame_vectors"
 FLAG_EXT, FLAG_RTR, FLAG_ERR, FLAG_FD = 1, 2, 4, 8

@@ -36,8 +36,8 @@ from controller.runtime.process import run_node
 from controller.runtime.realtime import DEFAULT_PRIORITY, parse_priority
 from controller.runtime.records import OutputError
 from controller.runtime.timing import LOCKSTEP_WINDOW_S
-from plant_emulator.node import DriveConfig, DriveNode
-from plant_emulator.params import VARIANTS, variant
+from plant_emulator.drives.own import DriveConfig, DriveNode
+from plant_emulator.plant.params import VARIANTS, variant
 
 #: Options of one profile only (dest -> flag), with today's defaults of friction-hil.
 FRICTION_HIL_ONLY = {"rate": ("--rate", 1000.0), "cmd_timeout_cycles":
@@ -140,7 +140,7 @@ def _friction_hil(args: argparse.Namespace, p: argparse.ArgumentParser):  # -> n
 
 
 def _cia402(args: argparse.Namespace):  # -> Cia402Config
-    from plant_emulator.cia402_drive import Cia402Config
+    from plant_emulator.drives.cia402.device import Cia402Config
 
     _refuse(args, {dest: flag for dest, (flag, _d) in FRICTION_HIL_ONLY.items()}, "cia402")
     if args.node_id is None:
@@ -169,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.drive == "cia402":
         logging.getLogger("canopen").setLevel(logging.WARNING)  # its per-SDO info lines
         try:
-            from plant_emulator.cia402_node import Cia402Node
+            from plant_emulator.drives.cia402.node import Cia402Node
 
             od = _load_eds(cfg)
         except ValueError as exc:
@@ -201,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _load_eds(cfg):  # -> canopen.ObjectDictionary
     """The EDS parsed, with the objects the emulated drive needs (ValueError if not)."""
-    from controller.bus import eds
+    from controller.bus.canopen import eds
 
     try:
         od = eds.load_od(cfg.eds, cfg.node_id)

@@ -34,8 +34,8 @@ from controller.law.reference import PersistentExcitation, Reference, Tone
 from controller.law.reference import task as task_by_name
 from controller.law.regressor import regressor
 from controller.runtime.records import write_json
-from plant_emulator.params import PlantParams
-from plant_emulator.stepper import Plant
+from plant_emulator.plant.params import PlantParams
+from plant_emulator.plant.stepper import Plant
 
 TRACKING_REL_TOL = 0.05  # fixed RMS tracking error within 5 % of the float one ...
 TRACKING_ABS_TOL = 2e-4  # ... or 0.2 mm, whichever is larger

@@ -34,7 +34,7 @@ from controller.analysis.pe import (
 from controller.law.lyapunov import design
 from controller.law.params import ControllerParams
 from controller.law.reference import PersistentExcitation, Reference, Tone, task
-from plant_emulator.params import PlantParams
+from plant_emulator.plant.params import PlantParams
 
 THESIS = ControllerParams()
 PE_HZ = 2.0

@@ -16,7 +16,7 @@ from controller.analysis.identify_fit import Estimate, Identification, StribeckF
 from controller.analysis.plots import new_figure, save_figure
 from controller.law.experiments import Plan
 from controller.runtime.records import atomic_write_text, write_csv, write_json
-from plant_emulator.params import PlantParams
+from plant_emulator.plant.params import PlantParams
 
 FILES = ("identify.md", "identify.json", "identify.toml", "friction_table.csv", "record.csv",
          "stribeck.png", "breakaway.png", "mass.png", "residuals.png")

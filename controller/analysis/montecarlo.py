@@ -34,7 +34,7 @@ from controller.bench.scenario import Scenario
 from controller.law.params import ControllerParams
 from controller.runtime.overrides import field_types, parse_value
 from controller.runtime.records import write_csv, write_json
-from plant_emulator.params import PlantParams
+from plant_emulator.plant.params import PlantParams
 
 if TYPE_CHECKING:
     from controller.bench.cluster import Cluster

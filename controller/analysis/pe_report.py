@@ -15,7 +15,7 @@ from controller.law.lyapunov import design
 from controller.law.params import ControllerParams
 from controller.law.reference import PersistentExcitation, Reference, Tone, task
 from controller.runtime.records import read_float_columns
-from plant_emulator.params import PlantParams
+from plant_emulator.plant.params import PlantParams
 
 
 def read_trace_columns(path: str | Path, names: tuple[str, ...] = ("t", "v")

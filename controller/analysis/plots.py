@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 
 from controller.bench.closed_loop import Trace
 from controller.bench.summary import HilSummary
-from plant_emulator.params import PlantParams
+from plant_emulator.plant.params import PlantParams
 
 FIGSIZE = (10.0, 8.0)
 DPI = 120

@@ -29,7 +29,7 @@ from controller.bench.scenario import Scenario, run_scenario
 from controller.law.params import ControllerParams
 from controller.law.reference import Tone
 from controller.runtime.records import atomic_write_text
-from plant_emulator.params import variant
+from plant_emulator.plant.params import variant
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@
 Timing model and order per tick as `controller.bench.closed_loop.run_closed_loop`: at
 tick k (t = k dt) every plant is sampled, every controller computes u_k from it and its
 own reference (`controller.law.batched`, compiled), and every plant advances over the
-period with u_k held (`plant_emulator.batch_stepper`, ROS3P with error control per
+period with u_k held (`plant_emulator.plant.batch_stepper`, ROS3P with error control per
 scenario). Each scenario's trace is bit for bit its one-by-one run.
 
 The figures of `controller.bench.metrics.summarize` and `estimate_drift` are accumulated
@@ -25,7 +25,7 @@ from controller.bench.metrics import ESTIMATES, drift_between
 from controller.bench.scenario import Scenario
 from controller.bench.summary import Metrics, RunSummary
 from controller.law.batched import TELEMETRY, LawBatch, LawSpec, unbatched_reason
-from plant_emulator.batch_stepper import PlantBatch
+from plant_emulator.plant.batch_stepper import PlantBatch
 
 BLOCK_TICKS = 128  # ticks per block of the streamed figures (a few MB at N = 4096)
 

@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.bus.cia402 import AxisScaling
+from controller.bus.canopen.cia402 import AxisScaling
 from controller.law.base import Controller
 from controller.law.reference import Reference, reference_for
 from controller.runtime.records import write_csv
-from plant_emulator.stepper import Plant, PlantState
+from plant_emulator.plant.stepper import Plant, PlantState
 
 TRACE_COLUMNS = ("t", "x", "v", "z", "xd", "vd", "u", "F", "xd_nom")
 #: Extra columns of a run with a wire model: what crossed the link.
@@ -65,7 +65,7 @@ class WireModel:
     @classmethod
     def can(cls, applied: Sequence[int] | None = None) -> WireModel:
         """The DBC's formats: FEEDBACK position/velocity, FORCE_CMD force (senders saturate)."""
-        from controller.bus import dbc, frames  # lazy: keeps the plain bench free of cantools
+        from controller.bus.own import dbc, frames  # lazy: keeps the plain bench free of cantools
 
         fx = dbc.signal_format("FEEDBACK", "Position")
         fv = dbc.signal_format("FEEDBACK", "Velocity")

@@ -22,9 +22,9 @@ from pathlib import Path
 
 import can
 
-from controller.bus import dbc, frames
-from controller.bus.crc import frame_crc
-from controller.bus.frames import Frame
+from controller.bus.own import dbc, frames
+from controller.bus.own.crc import frame_crc
+from controller.bus.own.frames import Frame
 from controller.runtime.records import atomic_write_text, read_csv, write_csv
 from controller.runtime.timing import Schedule, now_ns, wait_until
 
@@ -185,7 +185,7 @@ def live_frames(kind: str, i: int) -> list[tuple[Frame, str]]:
 
 def cia402_frames(kind: str, i: int, node_id: int) -> list[tuple[Frame, str]]:
     """Frames of one CANopen fault class (`CIA402_FAULTS`) against drive `node_id`."""
-    from controller.bus import cob  # the CANopen side only
+    from controller.bus.canopen import cob  # the CANopen side only
 
     if kind == "rpdo-dlc":
         return [(Frame(cob.rpdo_id(1, node_id), bytes([0x0F, 0x00, 0x10])), kind)]

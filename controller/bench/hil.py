@@ -75,10 +75,10 @@ from controller.bench.summary import (
     RealtimeInfo,
 )
 from controller.bus.busload import bus_load, mean_bits_per_cycle
-from controller.bus.cia402 import AxisScaling
-from controller.bus.eds import cst_schedule
+from controller.bus.canopen.cia402 import AxisScaling
+from controller.bus.canopen.eds import cst_schedule
+from controller.bus.own.schedule import MAX_LOOP_RATE_HZ, hil_schedule
 from controller.bus.report import NodeSummary
-from controller.bus.schedule import MAX_LOOP_RATE_HZ, hil_schedule
 from controller.bus.transport import (
     RCVBUF_BYTES,
     BusSetup,
@@ -101,8 +101,8 @@ from controller.runtime.records import (
     write_json,
 )
 from controller.runtime.timing import LOCKSTEP_WINDOW_S, latency_stats
-from plant_emulator.node import DriveSummary
-from plant_emulator.stepper import Plant
+from plant_emulator.drives.own import DriveSummary
+from plant_emulator.plant.stepper import Plant
 
 HilMode = Literal["realtime", "lockstep"]
 DriveProfile = Literal["friction-hil", "cia402"]
@@ -362,7 +362,7 @@ class HilConfig:
                                      "in lockstep)")
         if rate > MAX_LOOP_RATE_HZ:
             raise ValueError(f"--rate {rate:g} Hz is above {MAX_LOOP_RATE_HZ:g} Hz, what the "
-                             "node loops and the bus can carry (controller.bus.schedule)")
+                             "node loops and the bus can carry (controller.bus.own.schedule)")
         if not 1 <= self.stale_cycles < RESYNC_PERIODS or self.cmd_timeout_cycles < 1:
             raise ValueError(f"--stale-cycles must be in 1..{RESYNC_PERIODS - 1} and "
                              "--cmd-timeout-cycles >= 1")

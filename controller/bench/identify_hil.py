@@ -15,7 +15,7 @@ from controller.bench.identify_run import OWN_POSITION_LSB
 from controller.bench.scenario import Scenario
 from controller.law.experiments import Plan
 from controller.node import Limits
-from plant_emulator.params import PlantParams
+from plant_emulator.plant.params import PlantParams
 
 
 class IdentifyHilError(RuntimeError):

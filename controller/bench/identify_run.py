@@ -12,11 +12,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from controller.bench.closed_loop import Trace, WireModel, run_closed_loop
-from controller.bus.cia402 import AxisScaling
+from controller.bus.canopen.cia402 import AxisScaling
 from controller.law.experiments import IdentificationProgram, Plan
 from controller.law.reference import Reference, Step
-from plant_emulator.params import PlantParams
-from plant_emulator.stepper import Plant, PlantState
+from plant_emulator.plant.params import PlantParams
+from plant_emulator.plant.stepper import Plant, PlantState
 
 PROFILES = ("friction-hil", "cia402")
 #: One position LSB of this project's FEEDBACK frame (Q2.21) [m].

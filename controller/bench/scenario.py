@@ -20,8 +20,8 @@ from controller.bench.summary import RunSummary
 from controller.fixed.registry import ControlSpec, build_controller
 from controller.law.params import ControllerParams
 from controller.law.reference import Tone
-from plant_emulator.params import PlantParams
-from plant_emulator.stepper import Plant
+from plant_emulator.plant.params import PlantParams
+from plant_emulator.plant.stepper import Plant
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """Typed summaries of a run: `Metrics` (figures over the second half), `RunSummary`
 (``friction-hil simulate``) and `HilSummary` (``friction-hil hil``, built from the node
-summaries of `controller.node`, `plant_emulator.node` and the frame logger's). JSON keys
+summaries of `controller.node`, `plant_emulator.drives.own` and the frame logger's). JSON keys
 and their order are the dataclass fields' (`to_json`), and every reader works on the
 dataclasses, so a misspelt key is a type error, not a KeyError.
 """
@@ -12,15 +12,15 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from controller.bench.stall_sentinel import Attribution
-from controller.bus.receiver import RxStats
+from controller.bus.own.receiver import RxStats
 from controller.law.params import ControllerParams
 from controller.law.reference import Tone
 from controller.node import FaultEvent
 from controller.runtime.realtime import Realtime
 from controller.runtime.records import jsonable
 from controller.runtime.timing import LatencyStats
-from plant_emulator.node import StoEvent
-from plant_emulator.params import PlantParams
+from plant_emulator.drives.own import StoEvent
+from plant_emulator.plant.params import PlantParams
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ most floor((g + 8 s - 1) / 4) stuff bits, g = 34 for 11-bit IDs and 54 for 29-bi
 (the 13 bits are CRC delimiter, ACK, EOF and the 3-bit interframe space). DLC 8 with
 an 11-bit ID: 111 bits, 135 with worst-case stuffing.
 
-The schedule comes from the DBC (`controller.bus.schedule`). Run
+The schedule comes from the DBC (`controller.bus.own.schedule`). Run
 ``python -m controller.bus.busload`` for the figures at 500 kbit/s and 1 Mbit/s.
 """
 
@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 
-from controller.bus.schedule import PeriodicFrame, hil_schedule
+from controller.bus.own.schedule import PeriodicFrame, hil_schedule
 
 
 def frame_bits(dlc: int, *, extended: bool = False, stuffing: bool = True) -> int:

@@ -1,7 +1,7 @@
 """What every node on the bus reports at the end of a run (its JSON summary), besides its
 per-cycle record: receive statistics, frames sent, compute time, CPU and wall time. The
 controller node and the drive emulator extend it (`controller.node.ControllerSummary`,
-`plant_emulator.node.DriveSummary`); the harness reads them back typed. `realtime` is
+`plant_emulator.drives.own.DriveSummary`); the harness reads them back typed. `realtime` is
 the process' scheduling and memory lock as `controller.runtime.realtime.apply` got them
 (the field's default reads them, so every node's summary carries them without each
 node saying so; None: never applied)."""
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from controller.bus.receiver import RxStats
+from controller.bus.own.receiver import RxStats
 from controller.runtime import realtime
 from controller.runtime.timing import LatencyStats
 

@@ -21,7 +21,7 @@ from controller.cli.args import apply_set, check_out_dir
 from controller.cli.errors import EXIT_FAULTED, EXIT_OK, PROG, CliError
 from controller.cli.progress import add_progress_argument, progress_for
 from controller.law.experiments import IdentifySettings, Plan, PlanError, Window
-from plant_emulator.params import PlantParams
+from plant_emulator.plant.params import PlantParams
 
 PROFILES = ("friction-hil", "own", "cia402")
 MODES = ("offline", "lockstep", "realtime")
@@ -151,7 +151,7 @@ def _scaling(file: dict[str, object], profile: str):  # -> AxisScaling | None
         return None
     keys = ("encoder", "rated_torque", "force_per_torque")
     if all(k in file for k in keys):
-        from controller.bus.cia402 import AxisScaling
+        from controller.bus.canopen.cia402 import AxisScaling
 
         try:
             return AxisScaling(*(file[k] for k in keys))  # type: ignore[arg-type]

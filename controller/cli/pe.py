@@ -15,7 +15,7 @@ from controller.runtime.records import json_text
 
 def cmd_pe(args: argparse.Namespace) -> int:
     from controller.analysis.pe_report import design_report, pe_of_trace, read_trace_columns
-    from plant_emulator.params import variant
+    from plant_emulator.plant.params import variant
 
     params = ControllerParams()
     out: dict[str, object] = {}

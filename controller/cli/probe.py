@@ -16,8 +16,8 @@ import sys
 import time
 from pathlib import Path
 
-from controller.bus import cia402, eds
-from controller.bus.cia402 import AxisScaling
+from controller.bus.canopen import cia402, eds
+from controller.bus.canopen.cia402 import AxisScaling
 from controller.bus.options import add_bus_arguments, bus_from_args
 from controller.bus.transport import TransportError
 from controller.cli.axis_config import load_axis_config

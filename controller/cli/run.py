@@ -147,7 +147,7 @@ def merged(args: argparse.Namespace) -> argparse.Namespace:
 
 
 def _cia402_settings(a: argparse.Namespace) -> Any:
-    from controller.bus.cia402 import AxisScaling
+    from controller.bus.canopen.cia402 import AxisScaling
     from controller.drives.canopen_setup import Cia402Settings
 
     if a.node_id is None:

@@ -9,7 +9,7 @@ from controller.bench.scenario import Scenario
 from controller.cli.args import add_control_arguments, apply_set, check_timing, parse_tones
 from controller.cli.errors import CliError
 from controller.law.params import ControllerParams
-from plant_emulator.params import VARIANTS, variant
+from plant_emulator.plant.params import VARIANTS, variant
 
 
 def add_scenario_arguments(p: argparse.ArgumentParser, duration: float | None = None

@@ -17,8 +17,8 @@ from typing import Protocol
 
 import can
 
-from controller.bus import frames
-from controller.bus.receiver import RxStats
+from controller.bus.own import frames
+from controller.bus.own.receiver import RxStats
 
 
 class DriveError(RuntimeError):

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from controller.bus import cia402, cob, eds
-from controller.bus.cia402 import AxisScaling
-from controller.bus.pdo import PdoCodec
+from controller.bus.canopen import cia402, cob, eds
+from controller.bus.canopen.cia402 import AxisScaling
+from controller.bus.canopen.pdo import PdoCodec
 from controller.drives.base import DriveError
 from controller.runtime.timing import LOCKSTEP_WINDOW_S
 

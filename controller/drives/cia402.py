@@ -10,7 +10,7 @@ cycle, with a timeout and a clear error at each refusal. The first cycle that re
 OPERATION ENABLED is tick 0.
 
 The cycle (no canopen callbacks: frames are read from the bus and decoded by precompiled
-codecs, `controller.bus.pdo`): SYNC(k) -> the drive sends TPDO1 (statusword, position)
+codecs, `controller.bus.canopen.pdo`): SYNC(k) -> the drive sends TPDO1 (statusword, position)
 and TPDO2 (velocity, torque) sampled at that SYNC -> `Sample(k)` -> the node's force goes
 out in RPDO1 (controlword 0x0F, target torque) and the drive applies it at SYNC k+1 (CiA
 301 synchronous RPDO: one period of delay). SYNC is periodic, timed by the interface
@@ -40,10 +40,10 @@ from typing import Any
 
 import can
 
-from controller.bus import cia402, cob
-from controller.bus.cia402 import AxisScaling, Command, State
-from controller.bus.pdo import PdoError
-from controller.bus.receiver import RxStats, recv_error_text
+from controller.bus.canopen import cia402, cob
+from controller.bus.canopen.cia402 import AxisScaling, Command, State
+from controller.bus.canopen.pdo import PdoError
+from controller.bus.own.receiver import RxStats, recv_error_text
 from controller.drives.base import DriveError, NodeState, Sample, WireRange
 from controller.drives.canopen_setup import Cia402Settings, Configured, configure
 from controller.runtime.timing import ClockMap, now_ns
@@ -210,7 +210,7 @@ class Cia402Drive:
         return dict(self._tx)
 
     def warm_up(self) -> None:
-        from controller.bus import eds
+        from controller.bus.canopen import eds
 
         rpdo, tpdo1, tpdo2 = (eds.codec(self.od, layout) for layout in eds.CST_PDOS)
         tpdo1.decode(tpdo1.encode(0x0237, 0))

@@ -2,12 +2,12 @@
 
 The drive sends FEEDBACK(k) every tick and DRIVE_STATUS on its phase; the controller
 answers FORCE_CMD echoing k, with CTRL_TELEMETRY pages and CTRL_STATUS on the phases of
-the DBC's schedule (`controller.bus.schedule`: snapshot latched at k % 10 == 0, pages at
+the DBC's schedule (`controller.bus.own.schedule`: snapshot latched at k % 10 == 0, pages at
 1..4, status at 5).
 
 The tick. FEEDBACK carries the drive's tick k modulo 256. A frame whose tick is not ahead
 of the newest one (repeated, or 128..255 behind: late, reordered or replayed) is rejected
-and counted by the receiver (`controller.bus.counters`), never unwrapped forward; a newer
+and counted by the receiver (`controller.bus.own.counters`), never unwrapped forward; a newer
 one advances the tick by its distance, so the controller's tick is the drive's. After a
 silence of 128 periods or more (wall clock, real time only) the distance is ambiguous: the
 tick is re-established as the one nearest to what the wall clock says the drive is at.
@@ -25,9 +25,9 @@ import time
 
 import can
 
-from controller.bus import dbc, frames, schedule
-from controller.bus.counters import TICK_MODULUS, Continuity, unwrap_tick
-from controller.bus.receiver import Receiver, RxStats
+from controller.bus.own import dbc, frames, schedule
+from controller.bus.own.counters import TICK_MODULUS, Continuity, unwrap_tick
+from controller.bus.own.receiver import Receiver, RxStats
 from controller.drives.base import NodeState, Sample, WireRange
 from controller.runtime.timing import ClockMap, now_ns
 

@@ -26,8 +26,8 @@ from typing import Protocol
 
 import can
 
-from controller.bus import frames
-from controller.bus.receiver import RxStats
+from controller.bus.own import frames
+from controller.bus.own.receiver import RxStats
 from controller.drives.base import NodeState, Sample
 from controller.drives.own import PROFILE, WIRE, OwnDrive
 from controller.fixed.c_cycle import (

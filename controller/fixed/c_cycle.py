@@ -23,7 +23,7 @@ from controller.fixed.step import FcOutput, FcParams, FcState
 _U8, _U32, _I32 = ctypes.c_uint8, ctypes.c_uint32, ctypes.c_int32
 
 #: fc_rx_verdict_t in order: None = accepted, "own" = ignored (own ID), else the reason
-#: (the names of controller/bus/frames.py and receiver.py)
+#: (the names of controller/bus/own/frames.py and receiver.py)
 VERDICTS: tuple[str | None, ...] = (None, "own", "UnknownId", "NotClassicCan", "WrongDlc",
                                     "BadCrc", "ReservedBits", "OutOfRange", "Repeated",
                                     "Older")

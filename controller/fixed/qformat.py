@@ -10,7 +10,7 @@ Notation Qm.n: m integer bits (sign not counted), n fraction bits, m + n + 1 = w
 Arithmetic rules, mirrored by the C helpers in ``firmware_ref/fc_q.h`` (same names, ``fc_``
 prefix):
   * narrowing by n bits rounds half away from zero (`rshift_round`), the same rule
-    `controller.bus.frames.quantize` applies on the wire, so float -> raw and in-step
+    `controller.bus.own.frames.quantize` applies on the wire, so float -> raw and in-step
     narrowings round alike and the rounding error is symmetric about zero;
   * `mul_q(a, b, n)` = exact 64-bit product of two int32 words, then `rshift_round(., n)`;
   * values are clamped (`sat_s32`, `clamp`) at exactly the places the C clamps them; no

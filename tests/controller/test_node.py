@@ -72,7 +72,7 @@ import can  # noqa: E402
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from controller.bus import frames  # noqa: E402
+from controller.bus.own import frames  # noqa: E402
 from controller.fixed.registry import ControlSpec  # noqa: E402
 from controller.node import ControllerNode, NodeConfig  # noqa: E402
 from controller.runtime.process import Stop  # noqa: E402

@@ -1,5 +1,5 @@
 """The frame layer in C (firmware_ref/fc_cycle.c): CRC-8, and the receive validation
-against the Python receiver (controller/bus/receiver.py) over randomized frames: the
+against the Python receiver (controller/bus/own/receiver.py) over randomized frames: the
 same accept / reject decision, reason, counts and fault flags, frame by frame."""
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from controller.bus import crc, frames
-from controller.bus.receiver import Receiver
+from controller.bus.own import crc, frames
+from controller.bus.own.receiver import Receiver
 from controller.drives.own_c import to_c
 from controller.fixed.c_cycle import REF_FN, VERDICTS, CCycleLib, CFrame, CRx, CRxInfo, limit_words
 from controller.fixed.c_step import FIRMWARE_DIR, CStep, build

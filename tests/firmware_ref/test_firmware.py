@@ -33,7 +33,7 @@ from controller.fixed.step import (
 from controller.fixed.vectors import Vectors, format_vectors, parse_vectors, replay_python
 from controller.law.params import ControllerParams
 from controller.law.reference import Reference, Tone, task
-from plant_emulator.stepper import Plant
+from plant_emulator.plant.stepper import Plant
 
 VECTORS = sorted((FIRMWARE_DIR / "vectors").glob("*.csv"))
 GOLDEN_PARAMS = parse_vectors(VECTORS[0].read_text()).params

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import can
 
 from controller.bench.fault_injector import Injector, feedback, force_command
-from controller.bus import frames
-from controller.bus.counters import TICK_MODULUS, unwrap_tick
-from controller.bus.frames import Frame
+from controller.bus.own import frames
+from controller.bus.own.counters import TICK_MODULUS, unwrap_tick
+from controller.bus.own.frames import Frame
 from controller.runtime.timing import Schedule, now_ns, wait_until
 
 

@@ -3,8 +3,8 @@ dictionary that `canopen.import_od` parsed from our EDS, walks the emulated CiA 
 drive (the README's command line, its own process) on the HIL bus: NMT, the PDO set-up,
 cyclic synchronous torque confirmed, OPERATION ENABLED and back, position and velocity
 from the TPDOs, an RPDO timeout seen as FAULT with its EMCY, `reset_from_fault`. The frame
-log then reads back with python-can's reader and decodes with `controller.bus.cob` /
-`controller.bus.pdo` (no cantools), equal to the drive's own record."""
+log then reads back with python-can's reader and decodes with `controller.bus.canopen.cob` /
+`controller.bus.canopen.pdo` (no cantools), equal to the drive's own record."""
 
 from __future__ import annotations
 
@@ -17,9 +17,9 @@ import canopen
 from hil_helpers import REPORT, read_log
 
 from controller.bench.hil import Session, read_record
-from controller.bus import cia402, cob, eds
-from controller.bus.cia402 import State, state_of
-from plant_emulator.cia402_drive import RECORD_COLUMNS
+from controller.bus.canopen import cia402, cob, eds
+from controller.bus.canopen.cia402 import State, state_of
+from plant_emulator.drives.cia402.device import RECORD_COLUMNS
 from tests.readme_commands import argv, readme_commands
 
 # Native only: interop with the canopen library's master is the same over any bus.
@@ -175,4 +175,4 @@ def _check_the_frame_log(out: Path, od, summary: dict) -> None:  # type: ignore[
         assert t2[first + k] == (scale.increments(rec["v"][k]),
                                  round(rec["u_applied"][k] / scale.newton_per_permille)), k
     REPORT.append(f"cia402 interop: BaseNode402 walked the drive, {n} ticks, {len(logged)} "
-                  f"frames in the BLF decoded with controller.bus.cob / pdo")
+                  f"frames in the BLF decoded with controller.bus.canopen.cob / pdo")

@@ -16,7 +16,7 @@ from hil_helpers import REPORT, bitwise_equal, differing_columns, read_log, scen
 
 from controller.bench.fault_injector import LIVE_FAULTS, read_sent
 from controller.bench.hil import HilConfig, run_hil
-from controller.bus import frames
+from controller.bus.own import frames
 from controller.fixed.c_step import build
 from controller.node import Limits
 

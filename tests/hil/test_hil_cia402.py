@@ -36,8 +36,8 @@ from hil_helpers import (
 
 from controller.bench.fault_injector import read_sent
 from controller.bench.hil import HilConfig, HilError, Session, offline_replay, run_hil
-from controller.bus import cia402, cob
-from controller.bus.cia402 import State
+from controller.bus.canopen import cia402, cob
+from controller.bus.canopen.cia402 import State
 from controller.drives.canopen_setup import Cia402Settings
 from controller.drives.cia402 import Cia402Drive
 from controller.node import Limits

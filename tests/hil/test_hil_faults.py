@@ -33,7 +33,7 @@ from controller.bench.fault_injector import (
     unknown_id_frame,
 )
 from controller.bench.hil import Session, read_record
-from controller.bus import dbc, frames
+from controller.bus.own import dbc, frames
 
 WIRE_025 = frames.from_raw(dbc.signal_format("FORCE_CMD", "Force"),
                            frames.quantize(dbc.signal_format("FORCE_CMD", "Force"), 0.25).raw)

@@ -15,11 +15,11 @@ from hil_helpers import REPORT, ControllerKiller, alive_pids_mentioning, bitwise
 
 from controller.bench.closed_loop import TRACE_COLUMNS, WIRE_COLUMNS, WireModel, run_closed_loop
 from controller.bench.hil import HilConfig, HilError, Session, run_hil
-from controller.bus import frames
+from controller.bus.own import frames
 from controller.cli.hil import main_hil
 from controller.law.pid import PID
 from controller.law.reference import Reference, task
-from plant_emulator.stepper import Plant
+from plant_emulator.plant.stepper import Plant
 
 
 def test_timeout_stops_every_node(hil_env, tmp_path) -> None:

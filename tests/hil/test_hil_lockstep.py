@@ -11,7 +11,7 @@ from hil_helpers import REPORT, differing_columns, missing_from_log, read_log, s
 
 from controller.bench.fault_injector import LIVE_FAULTS, read_sent
 from controller.bench.hil import HilConfig, offline_replay, run_hil
-from controller.bus import frames
+from controller.bus.own import frames
 from controller.law.registry import CONTROLLERS
 from controller.node import Limits
 

@@ -18,7 +18,7 @@ from hil_helpers import REPORT, alive_pids_mentioning, read_log
 
 from controller.bench.fault_injector import Injector, feedback
 from controller.bench.hil import Session
-from controller.bus import frames
+from controller.bus.own import frames
 from controller.runtime.records import read_json
 
 

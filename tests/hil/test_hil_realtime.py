@@ -47,7 +47,7 @@ from scipy import signal
 from controller.bench.closed_loop import Trace, WireModel
 from controller.bench.hil import offline_replay, read_record
 from controller.bench.metrics import second_half, summarize
-from controller.bus.dbc import signal_format
+from controller.bus.own.dbc import signal_format
 from controller.cli.hil import main_hil
 from controller.law.params import ControllerParams
 from controller.runtime import realtime

@@ -11,7 +11,7 @@ import pytest
 from controller.analysis.identify_fit import identify
 from controller.bench.identify_run import run_identification
 from controller.law.experiments import Window, plan_experiments
-from plant_emulator.params import PlantParams
+from plant_emulator.plant.params import PlantParams
 
 ISSUE = PlantParams(m=2.5, alpha0=0.6, alpha1=0.9, v0=3e-3, b=1.2)
 CARRIAGE = PlantParams(m=7.0, alpha0=2.0, alpha1=1.2, v0=2e-3, b=5.0, sigma0=3e5,
@@ -59,7 +59,7 @@ def test_lorentz_plant_picks_the_lorentz_shape() -> None:
 
 
 def test_coarse_encoder_skips_sigma0_and_says_so() -> None:
-    from controller.bus.cia402 import AxisScaling
+    from controller.bus.canopen.cia402 import AxisScaling
 
     plan = plan_experiments(Window(force_limit=8.0))
     coarse = AxisScaling(increments_per_m=100_000)  # 10 um

@@ -21,7 +21,7 @@ from controller.analysis.montecarlo import (
 from controller.bench.scenario import Scenario
 from controller.law.params import ControllerParams
 from controller.law.reference import Tone
-from plant_emulator.params import variant
+from plant_emulator.plant.params import variant
 
 
 def test_the_vary_grammar() -> None:

@@ -12,7 +12,7 @@ import numpy as np
 from controller.analysis.plots import HilMarks, trace_figure
 from controller.analysis.sweep import DRIFT_DEFINITION, sweep_figure, write_sweep
 from controller.bench.closed_loop import Trace
-from plant_emulator.params import PlantParams
+from plant_emulator.plant.params import PlantParams
 
 
 def _trace(n: int = 400) -> Trace:

@@ -17,7 +17,7 @@ from controller.law.batched import TELEMETRY
 from controller.law.params import ControllerParams
 from controller.law.reference import Tone
 from controller.law.registry import CONTROLLERS
-from plant_emulator.params import VARIANTS, variant
+from plant_emulator.plant.params import VARIANTS, variant
 
 #: Per controller: a task, p.e. and parameters that exercise it (stick-slip, hunting,
 #: sliding; the adaptive with all its robust modifications in one of the two).

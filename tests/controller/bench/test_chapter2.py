@@ -20,7 +20,7 @@ from controller.law.params import ControllerParams
 from controller.law.pid import PID
 from controller.law.reference import Reference, task
 from controller.law.static import StaticCompensator
-from plant_emulator.stepper import Plant
+from plant_emulator.plant.stepper import Plant
 
 
 @cache

@@ -15,11 +15,11 @@ from controller.bench.closed_loop import (
     run_closed_loop,
     write_trace_csv,
 )
-from controller.bus import dbc, frames
+from controller.bus.own import dbc, frames
 from controller.law.pid import PID
 from controller.law.reference import Reference, task
 from controller.runtime.records import read_float_columns
-from plant_emulator.stepper import Plant
+from plant_emulator.plant.stepper import Plant
 
 
 def _bitwise(a: np.ndarray, b: np.ndarray) -> bool:
@@ -85,7 +85,7 @@ def test_trace_csv_keeps_ten_significant_digits(tmp_path) -> None:
 def test_the_cia402_wire_quantises_to_increments_and_per_mille_one_period_late() -> None:
     """CST: x, v in whole increments, u as target torque in per mille (rounded half away
     from zero, limited to 0x6072), applied one SYNC later (zero over the first period)."""
-    from controller.bus.cia402 import AxisScaling
+    from controller.bus.canopen.cia402 import AxisScaling
 
     scaling = AxisScaling(increments_per_m=10_000_000, rated_torque_mnm=100,
                           force_per_torque=100.0, max_torque_permille=300)

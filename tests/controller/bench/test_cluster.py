@@ -15,7 +15,7 @@ from controller.bench.cluster import Cluster, ClusterError
 from controller.bench.scenario import Scenario
 from controller.law.params import ControllerParams
 from controller.law.reference import Tone
-from plant_emulator.params import variant
+from plant_emulator.plant.params import variant
 
 
 @pytest.fixture(scope="module")

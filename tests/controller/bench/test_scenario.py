@@ -12,7 +12,7 @@ from controller.fixed.registry import ControlSpec
 from controller.law.params import ControllerParams
 from controller.law.reference import Tone
 from controller.runtime.records import json_text
-from plant_emulator.params import variant
+from plant_emulator.plant.params import variant
 
 
 def test_the_control_law_is_the_scenario_without_its_plant() -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from controller.bus import busload
-from controller.bus.schedule import hil_schedule
+from controller.bus.own.schedule import hil_schedule
 
 
 def test_frame_bits_worst_case_stuffing() -> None:

@@ -15,7 +15,7 @@ import pytest
 from controller.cli.axis_config import load_axis_config, quantity
 from controller.cli.errors import CliError
 from controller.cli.main import main
-from plant_emulator.params import VARIANTS
+from plant_emulator.plant.params import VARIANTS
 
 REPO = Path(__file__).resolve().parents[3]
 

@@ -12,7 +12,7 @@ import pytest
 from controller.bench.closed_loop import TRACE_COLUMNS
 from controller.cli.main import main
 from controller.law.params import ControllerParams
-from plant_emulator.params import PlantParams
+from plant_emulator.plant.params import PlantParams
 
 PLANT_FIELDS = tuple(f.name for f in dataclasses.fields(PlantParams))
 CONTROLLER_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerParams))

@@ -1,5 +1,5 @@
 """The CiA 402 master (`controller.drives.cia402` under `controller.node`) against the
-emulated drive (`plant_emulator.cia402_node`) on python-can's virtual bus, in this process
+emulated drive (`plant_emulator.drives.cia402.node`) on python-can's virtual bus, in this process
 (the drive's loop in a thread), with a raw python-can client on the same bus as the third
 party of issue 15: a foreign SYNC, a conflicting RPDO, a torque limit lifted by SDO, an
 EMCY during the end-of-run shutdown. Each run is 1-2 s."""
@@ -14,14 +14,14 @@ from collections.abc import Callable
 import can
 import pytest
 
-from controller.bus import cia402, cob, eds
-from controller.bus.cia402 import State
+from controller.bus.canopen import cia402, cob, eds
+from controller.bus.canopen.cia402 import State
 from controller.drives.canopen_setup import Cia402Settings
 from controller.drives.cia402 import Cia402Drive
 from controller.fixed.registry import ControlSpec
 from controller.node import ControllerNode, Limits, NodeConfig
-from plant_emulator.cia402_drive import Cia402Config
-from plant_emulator.cia402_node import Cia402Node
+from plant_emulator.drives.cia402.device import Cia402Config
+from plant_emulator.drives.cia402.node import Cia402Node
 
 NID = 5
 
@@ -339,7 +339,7 @@ def test_rows_are_not_retained_by_the_master_or_the_drive() -> None:
     also kept in memory): 1500 lockstep cycles, both nodes keep only their newest
     ROWS_KEPT rows; the counts and the streamed statistics cover all of them."""
     from controller.node import ROWS_KEPT
-    from plant_emulator.cia402_node import ROWS_KEPT as DRIVE_ROWS_KEPT
+    from plant_emulator.drives.cia402.node import ROWS_KEPT as DRIVE_ROWS_KEPT
 
     b = Bench(ticks=1500)
     b.run()

@@ -7,7 +7,7 @@ from __future__ import annotations
 import can
 import pytest
 
-from controller.bus.cia402 import AxisScaling
+from controller.bus.canopen.cia402 import AxisScaling
 from controller.drives.canopen_setup import MAX_HEARTBEAT_MS, Cia402Settings
 from controller.drives.cia402 import Cia402Drive
 from controller.fixed.registry import ControlSpec

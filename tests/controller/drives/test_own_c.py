@@ -18,7 +18,7 @@ from pathlib import Path
 import can
 import pytest
 
-from controller.bus import crc, frames
+from controller.bus.own import crc, frames
 from controller.drives.own_c import CCycleDrive, CCycleLaw, CycleMismatch
 from controller.fixed.c_cycle import CCycleLib
 from controller.fixed.c_step import FIRMWARE_DIR, CStep, build

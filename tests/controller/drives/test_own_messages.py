@@ -8,7 +8,7 @@ import time
 
 import can
 
-from controller.bus import frames
+from controller.bus.own import frames
 from controller.drives.own import OwnDrive
 
 

@@ -12,7 +12,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from controller.bus import dbc
+from controller.bus.own import dbc
 from controller.fixed import qformat as q
 from controller.fixed.step import fc_exp_q30, fc_sin_q30
 

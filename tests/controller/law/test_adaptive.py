@@ -17,7 +17,7 @@ from controller.law.params import ControllerParams
 from controller.law.reference import PersistentExcitation, Reference, Step, Tone, task
 from controller.law.regressor import regressor
 from controller.law.static import StaticCompensator
-from plant_emulator.stepper import Plant
+from plant_emulator.plant.stepper import Plant
 
 
 @pytest.mark.parametrize("name", ["ramp", "sine", "step"])

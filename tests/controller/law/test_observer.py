@@ -13,9 +13,9 @@ from scipy.integrate import solve_ivp
 from controller.law.base import RefSample
 from controller.law.observer import ObserverCompensator, exact_step, observer_rate
 from controller.law.params import ControllerParams
-from plant_emulator.friction import bristle_rate, friction_force
-from plant_emulator.params import PlantParams
-from plant_emulator.stepper import Plant, PlantState
+from plant_emulator.plant.friction import bristle_rate, friction_force
+from plant_emulator.plant.params import PlantParams
+from plant_emulator.plant.stepper import Plant, PlantState
 
 
 def test_exact_step_matches_ode_solution() -> None:

@@ -9,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from controller.law.regressor import regressor, sat, static_friction_estimate
-from plant_emulator import friction
+from plant_emulator.plant import friction
 
 
 @given(st.floats(-1.0, 1.0, allow_nan=False), st.floats(1e-6, 1e-2))

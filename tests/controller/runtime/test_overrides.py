@@ -20,7 +20,7 @@ from controller.runtime.overrides import (
     parse_value,
     split_item,
 )
-from plant_emulator.params import PlantParams
+from plant_emulator.plant.params import PlantParams
 
 PLANT_FIELDS = tuple(f.name for f in dataclasses.fields(PlantParams))
 CONTROLLER_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerParams))

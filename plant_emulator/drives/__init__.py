@@ -1,0 +1,1 @@
+"""The plant as a drive on a CAN bus: one module (or package) per drive profile."""
