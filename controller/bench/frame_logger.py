@@ -7,6 +7,11 @@ container and the file header is rewritten with the real start time, the frame c
 the size, so the file reads back with `can.LogReader` even after the logger is killed,
 missing at most the frames of the last second.
 
+At the stop, every frame already queued in the socket's receive buffer is logged
+before the file closes (read without waiting, however little CPU the logger had while
+the nodes ran): what was sent before the nodes stopped is in the log, on a slow machine
+too, not only what the notifier thread had read when the bus went quiet.
+
 A write that fails (ENOSPC: the disk full, EIO, ...) ends the logger, named: the file is
 cut back to its last checkpoint (it reads back with `can.LogReader`, every frame up to
 then), one line on stderr and `error` in logger.json name the errno and the file, and the
@@ -22,6 +27,7 @@ import os
 import signal
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -152,12 +158,43 @@ class LoggerStartError(LoggerError):
     """The log file could not be opened: nothing was logged."""
 
 
+class _Forward(can.Listener):
+    """Hands frames to `to`; the notifier's stop leaves `to` open (the queue is drained
+    into it after the notifier thread has ended)."""
+
+    def __init__(self, writer: can.Listener, count: Callable[[can.Message], None]) -> None:
+        self.writer, self.count = writer, count
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.writer.on_message_received(msg)
+        self.count(msg)
+
+    def stop(self) -> None:
+        pass
+
+
+def drain_queue(bus: can.BusABC, listener: can.Listener, most: int = 1 << 24) -> int:
+    """Feed `listener` every frame the bus has queued, without waiting; how many."""
+    n = 0
+    while n < most and (msg := bus.recv(timeout=0)) is not None:
+        listener.on_message_received(msg)
+        n += 1
+    return n
+
+
+#: The logger's niceness by default: in real time the nodes' deadlines come first and a
+#: deep receive buffer absorbs its lag (lockstep has no deadlines: the harness gives 0).
+LOGGER_NICE = 10
+
+
 def log_frames(bus: can.BusABC, out: Path, summary: Path | None = None,
-               ready: Path | None = None, drain_s: float = 0.3) -> LoggerSummary:
+               ready: Path | None = None, drain_s: float = 0.3,
+               nice: int = LOGGER_NICE) -> LoggerSummary:
     """Log every frame (a `can.Notifier` feeding `can.Logger`) until SIGTERM / SIGINT, then
-    until the bus was quiet for `drain_s`; the writer is stopped (BLF: last container and
-    header flushed) and the bus shut down however it ends."""
-    os.nice(10)  # the nodes' deadlines come first; a deep receive buffer absorbs the lag
+    until the bus was quiet for `drain_s`, then what is still queued; the writer is stopped
+    (BLF: last container and header flushed) and the bus shut down however it ends."""
+    if nice:
+        os.nice(nice)
     try:
         writer = open_writer(out)
     except OSError as exc:
@@ -178,7 +215,8 @@ def log_frames(bus: can.BusABC, out: Path, summary: Path | None = None,
     stopping: list[int] = []
     signal.signal(signal.SIGTERM, lambda signum, _frame: stopping.append(signum))
     signal.signal(signal.SIGINT, lambda signum, _frame: stopping.append(signum))
-    notifier = can.Notifier(bus, [writer, count], timeout=0.05)
+    forward = _Forward(writer, count)
+    notifier = can.Notifier(bus, [forward], timeout=0.05)
     try:
         if ready:
             atomic_write_text(ready, "ready\n")
@@ -197,8 +235,13 @@ def log_frames(bus: can.BusABC, out: Path, summary: Path | None = None,
         while time.monotonic() - last[0] < drain_s and not getattr(writer, "error", None):
             time.sleep(0.05)  # until the bus has been quiet (a stopped log: at once)
     finally:
-        notifier.stop()  # stops the writer too: flushes the last BLF container, the header
-        bus.shutdown()
+        notifier.stop()
+        try:
+            if notifier.exception is None and not getattr(writer, "error", None):
+                drain_queue(bus, forward)
+        finally:
+            writer.stop()  # flushes the last BLF container and the header
+            bus.shutdown()
     user, sys_ = cpu_times()
     exc = notifier.exception
     error = getattr(writer, "error", None) or (

@@ -197,13 +197,15 @@ class Session:
     def __init__(self, out: Path, transport: TransportKind = "auto", channel: str = "vcan0",
                  log_frames: bool = True, startup_timeout: float = STARTUP_S,
                  logger_grace: float = LOGGER_GRACE_S, fork: bool = True,
-                 setup: BusSetup | None = None, frame_log: Path | None = None) -> None:
+                 setup: BusSetup | None = None, frame_log: Path | None = None,
+                 logger_nice: int | None = None) -> None:
         self.out = Path(out)
         self.frame_log = Path(frame_log) if frame_log is not None else self.out / LOG_FILE
         self.transport, self.channel = transport, channel
         self.log_frames = log_frames
         self.startup_timeout = startup_timeout
         self.logger_grace = logger_grace
+        self.logger_nice = logger_nice  # None: the logger's default
         self.fork = fork
         self.children: list[Child] = []
         self.setup: BusSetup | None = setup  # None: selected on entry
@@ -229,9 +231,10 @@ class Session:
         write_bus_config(self.config, self.setup.settings)
         try:
             if self.log_frames:
+                nice = [] if self.logger_nice is None else ["--nice", str(self.logger_nice)]
                 self.logger = self.spawn("logger", ["-m", "controller", "log", "--out",
                                                     str(self.frame_log), "--summary",
-                                                    str(self.out / "logger.json")])
+                                                    str(self.out / "logger.json"), *nice])
         except BaseException:
             self.close()
             raise
@@ -682,7 +685,12 @@ def _run_nodes(cfg: HilConfig, out: Path, notice: Callable[[str], object],
                progress: Callable[[float], None] | None, bus: BusSetup | None = None
                ) -> tuple[BusSetup, tuple[list[int], str], dict[str, int]]:
     n_cpu = os.cpu_count() or 1
+    # lockstep: no deadlines, so the logger is not deferred (a starved logger fell behind
+    # the nodes on a slow guest), and its stop grace is the lockstep window
+    lockstep = cfg.mode == "lockstep"
     with Session(out, cfg.transport, cfg.channel, cfg.log_frames, cfg.startup_timeout,
+                 logger_grace=max(LOGGER_GRACE_S, cfg.lockstep_timeout) if lockstep
+                 else LOGGER_GRACE_S, logger_nice=0 if lockstep else None,
                  setup=bus, frame_log=Path(cfg.frame_log) if cfg.frame_log else None) as sess:
         assert sess.setup is not None
         if sess.setup.notice:

@@ -120,3 +120,51 @@ def test_the_logger_process_ends_with_one_line_and_exit_1_when_the_disk_fills(
     assert len(got) == summary["frames_kept"] > 0
     assert [(m.arbitration_id, bytes(m.data)) for m in got] == \
         [(m.arbitration_id, bytes(m.data)) for m in sent[:len(got)]]
+
+
+def test_frames_queued_at_the_stop_are_logged_however_little_cpu_the_logger_had(
+        tmp_path: Path) -> None:
+    """The logger starved to the extreme: SIGSTOPped while 3000 frames are sent, then
+    SIGTERM and SIGCONT with no quiet window (``--drain 0``). Every frame sent before the
+    stop is in the BLF, in order (before: the notifier thread was stopped with the
+    frames it had not read still in the socket's queue; a slow guest lost half of a
+    lockstep run's frames that way)."""
+    import signal
+    import subprocess
+    import sys
+
+    from controller.bus.transport import write_bus_config
+    from controller.runtime.records import read_json
+    from tests.udp_datagram import udp_settings
+
+    settings = udp_settings()
+    conf = write_bus_config(tmp_path / "bus.conf", settings)
+    path, ready = tmp_path / "frames.blf", tmp_path / "ready"
+    proc = subprocess.Popen([sys.executable, "-m", "controller", "log", "--out", str(path),
+                             "--summary", str(tmp_path / "logger.json"), "--ready", str(ready),
+                             "--bus-config", str(conf), "--drain", "0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    bus = can.Bus(**settings)  # type: ignore[arg-type]
+    sent = _frames(3000, time.time())
+    try:
+        end = time.monotonic() + 60
+        while not ready.exists() and proc.poll() is None and time.monotonic() < end:
+            time.sleep(0.02)
+        assert ready.exists(), proc.stderr.read() if proc.stderr else ""
+        time.sleep(0.2)  # the notifier thread is in its recv
+        proc.send_signal(signal.SIGSTOP)
+        for msg in sent:
+            bus.send(msg)
+        proc.send_signal(signal.SIGTERM)  # pending while stopped
+        proc.send_signal(signal.SIGCONT)
+        _out, err = proc.communicate(timeout=60)
+    finally:
+        bus.shutdown()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    with can.LogReader(path) as reader:
+        got = list(reader)
+    assert [(m.arbitration_id, bytes(m.data)) for m in got] == \
+        [(m.arbitration_id, bytes(m.data)) for m in sent]
+    assert read_json(tmp_path / "logger.json")["frames"] == len(sent)
