@@ -5,13 +5,13 @@ path (frames read from the bus, precompiled codecs), in the same run.
 
 Each path runs its own session with the emulated drive (`python -m plant_emulator --drive
 cia402`) as a process and the master in this process, both with the same set-up and walk
-(`controller.drives.cia402.Cia402Drive.open`), SYNC timed by the interface, and the same
+(`controller.drives.cia402.Cia402Master.open`), SYNC timed by the interface, and the same
 law (static compensator on the ramp):
 
 - canopen: the library's notifier thread calls back on every TPDO
   (`PdoMap.add_callback`); on TPDO2 the callback steps the law, sets the RPDO's variables
   (`rpdo["Target torque"].raw = ...`) and `transmit()`s it;
-- direct: `bus.recv` in the main loop, `Cia402Drive.on_frame` / `command`.
+- direct: `bus.recv` in the main loop, `Cia402Master.on_frame` / `command`.
 
 It prints the drive's late ticks (no new RPDO before the next SYNC: the deadline the
 drive sees), the master's time from the TPDO2's kernel timestamp to the RPDO sent, and
@@ -33,7 +33,7 @@ import can
 from controller.bench.hil import Session
 from controller.bus.canopen import eds
 from controller.drives.canopen_setup import Cia402Settings
-from controller.drives.cia402 import Cia402Drive
+from controller.drives.cia402 import Cia402Master
 from controller.fixed.registry import ControlSpec
 from controller.node import ControlLaw
 from controller.runtime.timing import ClockMap, latency_stats, now_ns
@@ -57,7 +57,7 @@ def run_path(path: str, seconds: float, rate: float, transport: str, out: Path) 
         bus = sess.open_bus()
         settings = Cia402Settings(NODE)
         od = settings.object_dictionary()
-        drive = Cia402Drive(bus, settings, round(1e9 / rate), settings.axis_scaling(od, 40),
+        drive = Cia402Master(bus, settings, round(1e9 / rate), settings.axis_scaling(od, 40),
                             od)
         drive.warm_up()
         first = drive.open()

@@ -34,7 +34,7 @@ from pathlib import Path
 import can
 
 from controller.bus.own import frames, schedule
-from controller.bus.own.receiver import recv_error_text
+from controller.bus.rejects import recv_error_text
 from controller.bus.report import NodeSummary
 from controller.drives.base import Drive, Sample, WireRange, check_limits
 from controller.drives.own import RESYNC_PERIODS, WIRE, OwnDrive
@@ -93,6 +93,7 @@ class ControllerSummary(NodeSummary):
     rx_queue_us: LatencyStats | None = None
     profile: str = "friction-hil"
     record_error: str | None = None  # the record stopped (ENOSPC ...): errno and file
+    drive: object | None = None  # the profile's own part (`Drive.summary`)
 
 
 @dataclass(frozen=True)
@@ -511,7 +512,8 @@ class ControllerNode:
             fault_events=list(self.fault_events), behind=self.behind,
             turnaround_us=self.turnaround.stats(), rx_queue_us=self.rx_queue.stats(),
             profile=self.drive.profile,
-            record_error=self.record.error if self.record is not None else None)
+            record_error=self.record.error if self.record is not None else None,
+            drive=self.drive.summary())
 
     def finish(self, summary: Path | None) -> None:
         """Close the record (complete), write the summary, log the receive statistics."""

@@ -100,11 +100,10 @@ from controller.runtime.records import (
     write_csv,
     write_json,
 )
-from controller.runtime.timing import LOCKSTEP_WINDOW_S, latency_stats
+from controller.runtime.timing import LOCKSTEP_WINDOW_S, RunMode, latency_stats
 from plant_emulator.drives.own import DriveSummary
 from plant_emulator.plant.stepper import Plant
 
-HilMode = Literal["realtime", "lockstep"]
 DriveProfile = Literal["friction-hil", "cia402"]
 LOG_FILE = "frames.blf"
 LOGGER_GRACE_S = 30.0  # the frame logger's time to drain and close its file after SIGTERM
@@ -309,7 +308,7 @@ class HilConfig:
     """One HIL run: the scenario plus harness and node settings."""
 
     scenario: Scenario
-    mode: HilMode = "realtime"
+    mode: RunMode = "realtime"
     transport: TransportKind = "auto"
     channel: str = "vcan0"
     stale_cycles: int = 10

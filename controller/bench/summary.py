@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from controller.bench.stall_sentinel import Attribution
-from controller.bus.own.receiver import RxStats
+from controller.bus.rejects import RxStats
 from controller.law.params import ControllerParams
 from controller.law.reference import Tone
 from controller.node import FaultEvent

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from controller.bus.own.receiver import RxStats
+from controller.bus.rejects import RxStats
 from controller.runtime import realtime
 from controller.runtime.timing import LatencyStats
 

@@ -208,12 +208,12 @@ def cmd_run(args: argparse.Namespace, make_law: Any = None) -> int:
         drive_factory = None
         if a.drive == "cia402":
             scaling = settings.axis_scaling(od, limits.force)
-            from controller.drives.cia402 import Cia402Drive, wire_of
+            from controller.drives.cia402 import Cia402Master, wire_of
 
             limits.check(wire_of(scaling))
 
             def drive_factory(bus: Any) -> Any:
-                return Cia402Drive(bus, settings, period_ns, scaling, od)
+                return Cia402Master(bus, settings, period_ns, scaling, od)
         law = None
         if make_law is not None:
             law, ticks = make_law(limits, spec, scaling if a.drive == "cia402" else None)

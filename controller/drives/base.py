@@ -18,7 +18,7 @@ from typing import Protocol
 import can
 
 from controller.bus.own import frames
-from controller.bus.own.receiver import RxStats
+from controller.bus.rejects import RxStats
 
 
 class DriveError(RuntimeError):
@@ -112,6 +112,10 @@ class Drive(Protocol):
 
     def invalid_note(self) -> str:
         """Rejected feedback since the last valid one, for the stale fault's message."""
+
+    def summary(self) -> object | None:
+        """The profile's own part of controller.json (``drive``; a JSON-ready dataclass),
+        None if it has none."""
 
 
 def check_limits(force: float, x_min: float, x_max: float, v_max: float,

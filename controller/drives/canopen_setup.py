@@ -16,6 +16,7 @@ from typing import Any
 
 from controller.bus.canopen import cia402, cob, eds
 from controller.bus.canopen.cia402 import AxisScaling
+from controller.bus.canopen.heartbeat import ConsumerEntry
 from controller.bus.canopen.pdo import PdoCodec
 from controller.drives.base import DriveError
 from controller.runtime.timing import LOCKSTEP_WINDOW_S
@@ -249,7 +250,8 @@ def configure(network: Any, node: Any, s: Cia402Settings, dt: float,
     _write(node, eds.MAX_TORQUE, scaling.max_torque_permille,
            what="max torque [per mille of rated]")
     _write(node, eds.HEARTBEAT_PRODUCER, s.drive_heartbeat_ms, what="producer heartbeat [ms]")
-    _write(node, eds.HEARTBEAT_CONSUMER, s.master_id << 16 | s.master_heartbeat_window_ms, 1,
+    _write(node, eds.HEARTBEAT_CONSUMER,
+           ConsumerEntry(s.master_id, s.master_heartbeat_window_ms).encode(), 1,
            "consumer heartbeat time (master id << 16 | ms)")
     if _has(od, ABORT_CONNECTION):  # what the drive does when the master's heartbeat stops
         _write(node, ABORT_CONNECTION, ABORT_FAULT, what="abort connection option (fault)")

@@ -43,7 +43,9 @@ import can
 from controller.bus.canopen import cia402, cob
 from controller.bus.canopen.cia402 import AxisScaling, Command, State
 from controller.bus.canopen.pdo import PdoError
-from controller.bus.own.receiver import RxStats, recv_error_text
+from controller.bus.canopen.sync import SyncCounter
+from controller.bus.classic import NotClassic, not_classic
+from controller.bus.rejects import RejectLog, RxStats, recv_error_text
 from controller.drives.base import DriveError, NodeState, Sample, WireRange
 from controller.drives.canopen_setup import Cia402Settings, Configured, configure
 from controller.runtime.timing import ClockMap, now_ns
@@ -98,7 +100,7 @@ class SyncThread:
             self._thread.join(1.0)
 
     def _run(self) -> None:
-        counter, n = 0, 0
+        counter, n = SyncCounter(self.overflow), 0
         t0 = time.perf_counter()
         while not self._stop.is_set():
             due = t0 + n * self.dt
@@ -113,12 +115,9 @@ class SyncThread:
                 n += missed
                 if late > self.tolerated and self.stall_s is None:
                     self.stall_s = late
-            if self.overflow:
-                counter = counter % self.overflow + 1
             try:
                 self.bus.send(can.Message(arbitration_id=cob.SYNC_ID, is_extended_id=False,
-                                          data=cob.sync_data(counter if self.overflow
-                                                             else None)))
+                                          data=cob.sync_data(counter.next())))
             except (can.CanError, OSError) as exc:
                 self.error = str(exc)
                 if self.stall_s is None:
@@ -137,6 +136,31 @@ def wire_of_objects(scaling: AxisScaling) -> WireRange:
                      "rated torque 0x6076)")
 
 
+@dataclass(frozen=True)
+class EmcySeen:
+    """An EMCY the master received: the tick (-1 before tick 0), its code and meaning."""
+
+    tick: int
+    code: int
+    text: str
+
+
+@dataclass(frozen=True)
+class Cia402MasterSummary:
+    """The profile's part of controller.json (``drive``): every EMCY seen (the first
+    fault's also names the latched fault; the resets 0x0000 only here), the last
+    statusword and state, the SYNC counter's overflow value, the SYNCs the SYNC thread
+    skipped, the torque limit and its scale."""
+
+    emcy: list[EmcySeen]
+    statusword: int | None
+    state: str | None
+    sync_overflow: int | None
+    sync_skipped: int
+    torque_limit_permille: int
+    newton_per_permille: float
+
+
 @dataclass
 class _Cycle:
     """The TPDOs of one SYNC as they arrive."""
@@ -149,7 +173,7 @@ class _Cycle:
     kernel_ns: int = 0
 
 
-class Cia402Drive:
+class Cia402Master:
     """The master of one CiA 402 drive on `bus`."""
 
     profile = PROFILE
@@ -172,15 +196,16 @@ class Cia402Drive:
                         cob.NMT_ID, cob.SDO_RX_BASE + self.node_id}
         self.cfg: Configured | None = None
         self.clock = ClockMap()
-        self._stats = RxStats()
+        self._rejects = RejectLog(log, "controller")
+        self._stats = self._rejects.stats
         self._tx = {"RPDO1": 0, "SYNC": 0, "NMT": 0}
         self.sync_task: Any = None
         self.sync_thread: SyncThread | None = None  # kept after the stop (summary)
         self.heartbeat_task: Any = None
         self.network: Any = None
         self.syncs = 0  # SYNCs of the session so far
-        self.last_counter: int | None = None
-        self.sync_counter = 0  # the counter the master sent last (lockstep)
+        self.sync_seen = SyncCounter()  # the SYNCs on the bus (real time)
+        self.sync_sent = SyncCounter()  # the SYNCs the master sent (lockstep)
         # lockstep: the counters sent whose echo (udp) has not come back, oldest first
         self._unechoed: deque[int] = deque(maxlen=UNECHOED_SYNCS)
         self.tick0_sync: int | None = None  # the SYNC of tick 0
@@ -191,7 +216,7 @@ class Cia402Drive:
         self.peer_fault: str | None = None
         self.last_heartbeat_ns: int | None = None
         self.drive_nmt: cob.NmtState | None = None
-        self.emcy: list[tuple[int, int, str]] = []  # (tick or -1, code, text)
+        self.emcy: list[EmcySeen] = []
         self.shutdown_pending = False
         self.session_over = False
         self.tick: int | None = None
@@ -246,11 +271,10 @@ class Cia402Drive:
     def on_frame(self, msg: can.Message, rx_ns: int) -> Sample | None:
         self._stats.received += 1
         can_id = msg.arbitration_id
-        if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
-            self._reject("NotClassicCan", f"0x{can_id:X}: not a classic data frame")
-            return None
-        if msg.is_fd:
-            self._reject("NotClassicCan", f"0x{can_id:03X}: CAN FD frame")
+        kind = not_classic(msg)
+        if kind is not None:
+            self._reject("NotClassicCan", f"0x{can_id:03X}: CAN FD frame" if kind is
+                         NotClassic.FD else f"0x{can_id:X}: not a classic data frame")
             return None
         cfg = self.cfg
         data = msg.data
@@ -341,6 +365,13 @@ class Cia402Drive:
         rejected = self._stats.rejected
         return f", rejected frames {dict(rejected)}" if rejected else ""
 
+    def summary(self) -> Cia402MasterSummary:
+        return Cia402MasterSummary(
+            list(self.emcy), self.statusword, self.state.label if self.state else None,
+            self.cfg.sync_overflow if self.cfg else None,
+            self.sync_thread.skipped if self.sync_thread else 0,
+            self.scaling.max_torque_permille, self.scaling.newton_per_permille)
+
     def close(self, node: NodeState) -> None:
         """Zero torque + disable operation, NMT pre-operational, stop SYNC and heartbeat."""
         try:
@@ -398,11 +429,9 @@ class Cia402Drive:
 
     def _send_sync(self) -> None:
         """Lockstep: one SYNC now (with the next counter); a new cycle begins."""
-        overflow = self.cfg.sync_overflow if self.cfg else 0
-        counter = None
-        if overflow:
-            self.sync_counter = self.sync_counter % overflow + 1
-            counter = self.sync_counter
+        self.sync_sent.overflow = self.cfg.sync_overflow if self.cfg else 0
+        counter = self.sync_sent.next()
+        if counter is not None:
             self._unechoed.append(counter)
         self._send(cob.SYNC_ID, cob.sync_data(counter), "SYNC")
         self._new_cycle(1, now_ns())
@@ -410,25 +439,20 @@ class Cia402Drive:
     # -------------------------------------------------------------- receiving
 
     def _reject(self, reason: str, detail: str) -> None:
-        self._stats.rejected[reason] = self._stats.rejected.get(reason, 0) + 1
-        if self._stats.rejected[reason] <= 20:
-            log.warning("controller: rejected %s [%s]", detail, reason)
-            if self._stats.rejected[reason] == 20:
-                log.warning("controller: further %s messages suppressed (counted)", reason)
+        self._rejects.reject(reason, detail)
 
     def _on_sync(self, counter: int | None, msg: can.Message) -> None:
         """A SYNC on the bus: the master's own (its periodic source) starts a cycle. The
         master knows the counter it sends next, so any other counter (a second SYNC
         producer, SYNCs of ours lost) is a named fault and never moves the tick."""
-        overflow = self.cfg.sync_overflow if self.cfg else 0
-        if overflow:
-            expected = self.last_counter % overflow + 1 if self.last_counter is not None \
-                else 1
-            if counter != expected:
-                self._foreign_sync(counter, expected)
-                return
+        seen = self.sync_seen
+        seen.overflow = self.cfg.sync_overflow if self.cfg else 0
+        expected = seen.expected()
+        if expected is not None and counter != expected:
+            self._foreign_sync(counter, expected)
+            return
         self._stats.accepted += 1
-        self.last_counter = counter
+        seen.take(counter)
         kernel = self.clock.to_mono_ns(msg.timestamp) if msg.timestamp else now_ns()
         self._new_cycle(1, kernel)
 
@@ -454,7 +478,7 @@ class Cia402Drive:
     def _foreign_sync(self, counter: int | None, expected: int | None) -> None:
         self._reject("ForeignSync", f"SYNC with counter {counter}"
                      + (f", the master's next is {expected}" if expected is not None else
-                        f", the master sent {self.sync_counter} last"))
+                        f", the master sent {self.sync_sent.last or 0} last"))
         if not self.session_over:
             self._peer(f"a SYNC the master did not send (counter {counter}"
                        + (f", expected {expected}" if expected is not None else "")
@@ -530,7 +554,7 @@ class Cia402Drive:
     def _on_emcy(self, e: cob.Emcy) -> None:
         self._stats.accepted += 1
         text = cia402.error_text(e.code)
-        self.emcy.append((self.tick if self.tick is not None else -1, e.code, text))
+        self.emcy.append(EmcySeen(self.tick if self.tick is not None else -1, e.code, text))
         if e.code == 0:
             log.info("controller: drive EMCY 0x0000 (error reset)")
             return
@@ -616,7 +640,8 @@ class Cia402Drive:
                 f"{self.s.window(self.s.step_timeout_s):g} s after controlword "
                 f"0x{self.controlword:04X} "
                 f"({cmd.name if cmd else 'no command'}): statusword 0x{word or 0:04X}"
-                + (f"; EMCY {self.emcy[-1][1]:04X} ({self.emcy[-1][2]})" if self.emcy else ""))
+                + (f"; EMCY {self.emcy[-1].code:04X} ({self.emcy[-1].text})" if self.emcy
+                   else ""))
 
     def _shutdown(self, why: str) -> None:
         """Zero torque + disable operation, see SWITCHED ON (a few periods), then NMT
@@ -673,12 +698,4 @@ class Cia402Drive:
             return None
 
 
-def summary_extra(drive: Cia402Drive) -> dict[str, object]:
-    """The profile's part of controller.json: EMCY seen, the last statusword and state."""
-    return {"emcy": [{"tick": t, "code": c, "text": x} for t, c, x in drive.emcy],
-            "statusword": drive.statusword,
-            "state": drive.state.label if drive.state else None,
-            "sync_overflow": drive.cfg.sync_overflow if drive.cfg else None,
-            "sync_skipped": drive.sync_thread.skipped if drive.sync_thread else 0,
-            "torque_limit_permille": drive.scaling.max_torque_permille,
-            "newton_per_permille": drive.scaling.newton_per_permille}
+

@@ -27,7 +27,8 @@ import can
 
 from controller.bus.own import dbc, frames, schedule
 from controller.bus.own.counters import TICK_MODULUS, Continuity, unwrap_tick
-from controller.bus.own.receiver import Receiver, RxStats
+from controller.bus.own.receiver import Receiver
+from controller.bus.rejects import RxStats
 from controller.drives.base import NodeState, Sample, WireRange
 from controller.runtime.timing import ClockMap, now_ns
 
@@ -210,6 +211,9 @@ class OwnDrive:
             return ""
         return (f", {self.invalid_streak} invalid FEEDBACK frames rejected meanwhile "
                 f"(last: {self.last_invalid})")
+
+    def summary(self) -> None:
+        return None  # the frames' counts are the node's own (rx, tx)
 
     # ---------------------------------------------------------------- receiving
 

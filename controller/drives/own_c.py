@@ -27,7 +27,7 @@ from typing import Protocol
 import can
 
 from controller.bus.own import frames
-from controller.bus.own.receiver import RxStats
+from controller.bus.rejects import RxStats
 from controller.drives.base import NodeState, Sample
 from controller.drives.own import PROFILE, WIRE, OwnDrive
 from controller.fixed.c_cycle import (
@@ -324,6 +324,9 @@ class CCycleDrive:
             return ""
         return (f", {self.invalid_streak} invalid FEEDBACK frames rejected meanwhile "
                 f"(last: {self.last_invalid})")
+
+    def summary(self) -> None:
+        return None  # the frames' counts are the node's own (rx, tx)
 
 
 class CCycleLaw:

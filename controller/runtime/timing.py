@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Literal
 
 now_ns = time.perf_counter_ns
 
@@ -29,6 +30,10 @@ now_ns = time.perf_counter_ns
 #: is gone trips it, never a slow one. 60 s: inside CiA 301's 16-bit heartbeat consumer
 #: time (65.535 s); a harness that knows its machine may pass a longer or shorter one.
 LOCKSTEP_WINDOW_S = 60.0
+
+#: How a HIL run is paced: real time (each node on its own clock, a deadline every
+#: period) or lockstep (each node waits for its peer's frame, however slow the machine).
+RunMode = Literal["realtime", "lockstep"]
 
 @dataclass(frozen=True)
 class Schedule:

@@ -33,14 +33,14 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
 
 import can
 
 from controller.bus.own import frames, schedule
 from controller.bus.own.counters import unwrap_tick
-from controller.bus.own.receiver import Receiver, recv_error_text
+from controller.bus.own.receiver import Receiver
 from controller.bus.own.schedule import MAX_LOOP_RATE_HZ
+from controller.bus.rejects import recv_error_text
 from controller.bus.report import NodeSummary
 from controller.runtime.process import Stop, cpu_times
 from controller.runtime.records import RecordStream, write_json
@@ -49,6 +49,7 @@ from controller.runtime.timing import (
     ClockMap,
     LatencyAccumulator,
     LatencyStats,
+    RunMode,
     Schedule,
     gc_paused,
     now_ns,
@@ -59,7 +60,6 @@ from plant_emulator.plant.stepper import Plant, PlantState
 
 log = logging.getLogger("drive")
 
-Mode = Literal["realtime", "lockstep"]
 #: The newest record rows kept in memory (tests, a post-mortem look); the record on disk
 #: has them all and the summary's statistics are streamed, so memory stays flat.
 ROWS_KEPT = 1024
@@ -76,7 +76,7 @@ class DriveConfig:
     rate_hz: float
     duration: float
     plant: PlantParams = field(default_factory=PlantParams)
-    mode: Mode = "realtime"
+    mode: RunMode = "realtime"
     cmd_timeout_cycles: int = 10
     spin_us: float = 200.0  # poll (spin) this long before each deadline
     lockstep_timeout: float = LOCKSTEP_WINDOW_S  # s to wait for a command in lockstep

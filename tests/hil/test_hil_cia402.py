@@ -39,7 +39,7 @@ from controller.bench.hil import HilConfig, HilError, Session, offline_replay, r
 from controller.bus.canopen import cia402, cob
 from controller.bus.canopen.cia402 import State
 from controller.drives.canopen_setup import Cia402Settings
-from controller.drives.cia402 import Cia402Drive
+from controller.drives.cia402 import Cia402Master
 from controller.node import Limits
 
 # In the vcan0 guest too (marked vcan): what SocketCAN does its own way: SYNC and heartbeat
@@ -172,7 +172,7 @@ class Master:
     def __init__(self, bus: can.BusABC, rate_hz: float) -> None:
         settings = Cia402Settings(NODE, fault_reset=True)
         od = settings.object_dictionary()
-        self.drive = Cia402Drive(bus, settings, round(1e9 / rate_hz),
+        self.drive = Cia402Master(bus, settings, round(1e9 / rate_hz),
                                  settings.axis_scaling(od, 10.0), od)
         self.bus, self.dt = bus, 1.0 / rate_hz
         self.emcy: list[int] = []

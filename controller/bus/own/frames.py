@@ -23,6 +23,7 @@ from typing import Literal, NamedTuple, Protocol
 
 from cantools.database.can import Database, Message
 
+from controller.bus.classic import NotClassic, not_classic
 from controller.bus.own.crc import frame_crc
 from controller.bus.own.dbc import DB, SIGNAL_FORMATS, SignalFormat, frame_name
 from controller.fixed.qformat import clamp, round_half_away
@@ -492,9 +493,10 @@ class CanMessage(Protocol):
 def decode_can(msg: CanMessage) -> AnyFrame:
     """`decode` a python-can message: CAN FD and error frames raise `NotClassicCan` (an FD
     frame with 8 data bytes is no FEEDBACK, however it looks), remote frames `WrongDlc`."""
-    if msg.is_error_frame:
-        raise NotClassicCan(msg.arbitration_id, "CAN error frame")
-    if getattr(msg, "is_fd", False):
-        raise NotClassicCan(msg.arbitration_id, "CAN FD frame; the matrix is classic CAN")
+    kind = not_classic(msg)  # a 29-bit identifier: `decode` names it (UnknownId)
+    if kind is NotClassic.ERROR:
+        raise NotClassicCan(msg.arbitration_id, kind.value)
+    if kind is NotClassic.FD:
+        raise NotClassicCan(msg.arbitration_id, f"{kind.value}; the matrix is classic CAN")
     data = b"" if msg.is_remote_frame else bytes(msg.data)
     return decode(msg.arbitration_id, data, msg.dlc, is_extended=msg.is_extended_id)

@@ -3,53 +3,25 @@
 `Receiver.receive` passes each CAN message through `frames.decode_can` (ID, DLC, CRC,
 ranges, reserved bits) and the per-ID counter check (`controller.bus.own.counters`), ignores
 the node's own IDs, and counts and logs every rejection by reason (`RxStats`), raising
-the matching STATUS fault flag. Rejected frames are never handed to the node.
+the matching STATUS fault flag (`controller.bus.rejects`). Rejected frames are never
+handed to the node.
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
 from typing import Any
 
 import can
 
 from controller.bus.own import counters, frames
 from controller.bus.own.dbc import frame_name
+from controller.bus.rejects import LOG_LIMIT, RejectLog
 
 _FLAG_OF = {"BadCrc": "CRC_ERROR", "WrongDlc": "DLC_ERROR", "NotClassicCan": "DLC_ERROR",
             "OutOfRange": "RANGE_ERROR",
             "ReservedBits": "RANGE_ERROR", "Repeated": "COUNTER_ERROR",
             "Older": "COUNTER_ERROR", "Ahead": "COUNTER_ERROR"}
-
-
-def recv_error_text(exc: BaseException) -> str:
-    """One line naming an error `bus.recv` raised (a datagram that is no CAN frame, the
-    interface gone) and its cause: python-can chains the decoder's exception."""
-    cause = exc.__cause__ or exc.__context__
-    text = f"{type(exc).__name__}: {exc}"
-    return f"{text} ({type(cause).__name__}: {cause})" if cause is not None else text
-
-
-@dataclass
-class RxStats:
-    """What a node's receive side saw (JSON-ready via `as_dict`)."""
-
-    received: int = 0
-    accepted: int = 0
-    ignored_own: int = 0
-    lost: int = 0  # frames missing according to counter skips
-    skips: int = 0  # skip events
-    rejected: dict[str, int] = field(default_factory=dict)  # by reason
-
-    @property
-    def rejected_total(self) -> int:
-        return sum(self.rejected.values())
-
-    def to_json(self) -> dict[str, object]:
-        return {"received": self.received, "accepted": self.accepted,
-                "ignored_own": self.ignored_own, "lost": self.lost, "skips": self.skips,
-                "rejected_total": self.rejected_total, "rejected": dict(self.rejected)}
 
 
 class Receiver:
@@ -66,13 +38,13 @@ class Receiver:
     """
 
     def __init__(self, node: str, own_ids: set[int], log: logging.Logger,
-                 log_limit: int = 20) -> None:
+                 log_limit: int = LOG_LIMIT) -> None:
         self._frames = frames
         self.node, self.own_ids, self.log, self.log_limit = node, own_ids, log, log_limit
         self.alive = counters.AliveChecker()
-        self.stats = RxStats()
+        self.rejects = RejectLog(log, node, limit=log_limit)
+        self.stats = self.rejects.stats
         self._flags = frames.Fault(0)
-        self._suppressed: dict[str, int] = {}
         self.last_reject: str | None = None  # reason of the newest rejection
 
     def receive(self, msg: can.Message) -> tuple[Any, Any] | None:
@@ -108,24 +80,17 @@ class Receiver:
 
     def reject(self, reason: str, detail: str, flag: Any = None) -> None:
         """Count and log one rejected frame (also for node-level checks, e.g. stale)."""
-        self.stats.rejected[reason] = self.stats.rejected.get(reason, 0) + 1
         self.last_reject = reason
         name = _FLAG_OF.get(reason)
         if flag is not None:
             self._flags |= flag
         elif name is not None:
             self._flags |= self._frames.Fault[name]
-        self._log(reason, f"rejected {detail}")
+        self.rejects.reject(reason, detail)
 
     def _log(self, reason: str, text: str) -> None:
         seen = self.stats.rejected.get(reason, 0) if reason != "Skipped" else self.stats.skips
-        if seen <= self.log_limit:
-            self.log.warning("%s: %s [%s]", self.node, text, reason)
-            if seen == self.log_limit:
-                self.log.warning("%s: further %s messages suppressed (counted)", self.node,
-                                 reason)
-        else:
-            self._suppressed[reason] = self._suppressed.get(reason, 0) + 1
+        self.rejects.note(reason, text, seen)
 
     def take_flags(self) -> Any:
         """Fault flags raised since the last call (for the next STATUS frame)."""
@@ -136,6 +101,6 @@ class Receiver:
         s = self.stats
         lines = [f"{self.node}: received {s.received}, accepted {s.accepted}, "
                  f"rejected {s.rejected_total} {dict(s.rejected)}, lost {s.lost}"]
-        if self._suppressed:
-            lines.append(f"{self.node}: suppressed log lines {self._suppressed}")
+        if self.rejects.suppressed:
+            lines.append(f"{self.node}: suppressed log lines {self.rejects.suppressed}")
         return lines

@@ -1,6 +1,6 @@
 """The plant emulator as a CiA 402 servo drive in cyclic synchronous torque (CST): NMT,
 SDO (the canopen library's LocalNode), PDOs, the power state machine, the stop ramps, the
-faults and the SYNC-driven plant cycle. Independent of the bus loop (`cia402_node`): feed
+faults and the SYNC-driven plant cycle. Independent of the bus loop (`node`): feed
 it frames and instants, it sends its frames through a callable and returns record rows.
 
 The cycle, on each SYNC k (CiA 301 synchronous PDOs, one period of delay):
@@ -44,7 +44,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from operator import attrgetter
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Protocol
 
 from canopen.sdo import SdoAbortedError
 
@@ -53,13 +53,11 @@ from controller.bus.canopen.cia402 import State
 from controller.bus.canopen.cob import NmtCommand, NmtState
 from controller.bus.canopen.pdo import PdoError
 from controller.bus.own.frames import Mode
-from controller.runtime.timing import LOCKSTEP_WINDOW_S, now_ns
+from controller.runtime.timing import LOCKSTEP_WINDOW_S, RunMode, now_ns
 from plant_emulator.drives.cia402.objects import PdoChannel
 from plant_emulator.drives.cia402.slave import CanopenSlave, Send
 from plant_emulator.plant.params import PlantParams
 from plant_emulator.plant.stepper import Plant, PlantState
-
-RunMode = Literal["realtime", "lockstep"]
 
 #: The record's columns: those of `plant_emulator.drives.own.RECORD_COLUMNS`, then statusword,
 #: target torque (per mille) and the SYNC counter (0: none; -1: the drive's own timer).
@@ -83,6 +81,22 @@ STATUSWORDS = {(s, w, i): cia402.statusword_of(s, warning=w, internal_limit=i,
                for s in State for w in (False, True) for i in (False, True)}
 MODE_OF = {State.OPERATION_ENABLED: Mode.RUN, State.QUICK_STOP_ACTIVE: Mode.SAFE_STOP,
            State.FAULT_REACTION_ACTIVE: Mode.FAULT, State.FAULT: Mode.FAULT}
+
+
+class AxisPlant(Protocol):
+    """The axis the drive turns its torque into motion on: `plant_emulator.plant.stepper
+    .Plant` (the thesis' friction, compiled ROS3P), or any other with its interface (the
+    unit tests inject a frictionless mass, so the CiA 402 logic is tested without the
+    physics). `params.m` is the mass the stop ramp brakes."""
+
+    @property
+    def params(self) -> PlantParams: ...
+
+    def advance(self, state: PlantState, force: float, dt: float) -> PlantState:
+        """The state after `dt` s with `force` [N] held (zero-order hold)."""
+
+    def friction(self, state: PlantState) -> float:
+        """The friction force [N] at `state` (the record's F)."""
 
 
 @dataclass(frozen=True)
@@ -128,17 +142,18 @@ class StateEvent:
     cause: str
 
 
-class Cia402Drive(CanopenSlave):
-    """The drive's logic. `boot()` first; then `on_nmt`, `on_sdo`, `on_rpdo`, `on_sync`,
-    `on_heartbeat` per frame, `poll(now)` for the timers (SYNC and heartbeat loss, the
-    own timer of a stop after a SYNC loss)."""
+class Cia402Device(CanopenSlave):
+    """The drive's logic on the axis `plant` (None: `Plant(cfg.plant)`). `boot()` first;
+    then `on_nmt`, `on_sdo`, `on_rpdo`, `on_sync`, `on_heartbeat` per frame, `poll(now)`
+    for the timers (SYNC and heartbeat loss, the own timer of a stop after a SYNC loss)."""
 
     def __init__(self, cfg: Cia402Config, send: Send, bus: Any = None,
-                 log: logging.Logger | None = None, od: Any = None) -> None:
+                 log: logging.Logger | None = None, od: Any = None,
+                 plant: AxisPlant | None = None) -> None:
         super().__init__(cfg.node_id, od if od is not None else
                          eds.load_od(cfg.eds, cfg.node_id), send, bus, log)
         self.cfg = cfg
-        self.plant = Plant(cfg.plant)
+        self.plant: AxisPlant = plant if plant is not None else Plant(cfg.plant)
         self.s = PlantState(x=cfg.x0)
         # the state machine and the commands
         self.state = State.NOT_READY_TO_SWITCH_ON
@@ -481,10 +496,7 @@ class Cia402Drive(CanopenSlave):
               ) -> tuple[Any, ...] | None:
         running = self.running
         if running:  # (1) the previous period
-            s = self.plant.advance(self.s, self.force, self.dt)
-            self.k += 1
-            self.s = PlantState(s.x, s.v, s.z, s.ua,
-                                self.t_base + (self.k - self.k_base) * self.dt, s.h)
+            self._advance_plant()
         cmd_rx = -1  # (2) the RPDO data received since the previous SYNC
         if synced:
             if self.pending:
@@ -496,10 +508,8 @@ class Cia402Drive(CanopenSlave):
                 cmd_rx, self.async_arrival = self.async_arrival, None
         fresh = cmd_rx >= 0
         if not running and self.state is State.OPERATION_ENABLED:
-            self.running = running = True  # the plant clock starts: tick 0, t = 0
-            self.k, self.t_base, self.k_base = 0, 0.0, 0
-            self.s = PlantState(self.s.x, self.s.v, self.s.z, self.s.ua, 0.0, self.s.h)
-            self.log.info("drive: plant clock starts, dt %g s", self.dt)
+            self._start_plant_clock()
+            running = True
         if fresh:
             self.cmd_tick = self.k - 1 if running else -1
         state = self.state  # (3) supervision
@@ -544,6 +554,21 @@ class Cia402Drive(CanopenSlave):
                 self.cmd_tick if self.cmd_tick >= 0 else -1, late,
                 int(MODE_OF.get(self.state, Mode.INIT)), wake_ns, lateness_ns, fb_tx,
                 fb_tx - wake_ns, cmd_rx, self.statusword, self.target, counter)
+
+    def _start_plant_clock(self) -> None:
+        """Tick 0, t = 0: the plant runs from here, one dt per SYNC."""
+        self.running = True
+        self.k, self.t_base, self.k_base = 0, 0.0, 0
+        self.s = PlantState(self.s.x, self.s.v, self.s.z, self.s.ua, 0.0, self.s.h)
+        self.log.info("drive: plant clock starts, dt %g s", self.dt)
+
+    def _advance_plant(self) -> None:
+        """The plant over the period that ends now, with the force decided at its start;
+        t pinned to k dt (from the last change of period), as `drives.own` does."""
+        s = self.plant.advance(self.s, self.force, self.dt)
+        self.k += 1
+        self.s = PlantState(s.x, s.v, s.z, s.ua,
+                            self.t_base + (self.k - self.k_base) * self.dt, s.h)
 
     def _brake(self) -> int:
         """The stop ramp's torque: -m v / dt, limited to +-m 0x6085 and +-0x6072."""

@@ -1,4 +1,4 @@
-"""The emulated CiA 402 drive (`cia402_drive`) on a bus: its receive loop, timers, record,
+"""The emulated CiA 402 drive (`device.Cia402Device`) on a bus: its receive loop, timers, record,
 summary and exit code (``python -m plant_emulator --drive cia402``).
 
 One loop reads the bus (``bus.recv``, no notifier thread) and dispatches by COB-ID:
@@ -8,7 +8,7 @@ NMT and the master's heartbeat to the drive. Between frames it runs the drive's 
 kind are counted by reason and logged (`RxStats`), never acted upon; frames of other nodes
 and frames the NMT state does not allow are counted as ignored.
 
-The record (`cia402_drive.RECORD_COLUMNS`) has one row per plant tick, streamed to disk
+The record (`device.RECORD_COLUMNS`) has one row per plant tick, streamed to disk
 during the run; ``--duration`` caps it at round(duration / dt) ticks (the drive keeps
 serving the protocol). In real time lateness_ns is the SYNC's receive instant against the
 first SYNC's + k dt (0 in lockstep).
@@ -37,15 +37,18 @@ import can
 
 from controller.bus.canopen import cob, eds
 from controller.bus.canopen.cob import CobError, NmtState
+from controller.bus.canopen.sync import SyncCounter
+from controller.bus.classic import NotClassic, not_classic
 from controller.bus.own.frames import Mode
-from controller.bus.own.receiver import RxStats, recv_error_text
+from controller.bus.rejects import RejectLog, recv_error_text
 from controller.runtime.process import Stop, cpu_times
 from controller.runtime.records import RecordStream, write_json
 from controller.runtime.timing import ClockMap, LatencyAccumulator, gc_paused, now_ns
 from plant_emulator.drives.cia402.device import (
     RECORD_COLUMNS,
+    AxisPlant,
     Cia402Config,
-    Cia402Drive,
+    Cia402Device,
     StateEvent,
 )
 from plant_emulator.drives.cia402.objects import PdoChannel
@@ -103,22 +106,13 @@ class Cia402Summary(DriveSummary):
     free_run_ticks: int = 0
 
 
-class RxLog:
-    """The receive side's counts (`RxStats`) and its log lines, the first `limit` of each
-    rejection reason, then counted only."""
+class RxLog(RejectLog):
+    """The receive side's counts (`RxStats`), its rejections (logged, the first 20 of
+    each reason, then counted only) and the frames ignored, by reason."""
 
-    def __init__(self, logger: logging.Logger, limit: int = 20) -> None:
-        self.log, self.limit = logger, limit
-        self.stats = RxStats()
+    def __init__(self, logger: logging.Logger) -> None:
+        super().__init__(logger, "drive")
         self.ignored: dict[str, int] = {}
-
-    def reject(self, reason: str, detail: str) -> None:
-        n = self.stats.rejected.get(reason, 0) + 1
-        self.stats.rejected[reason] = n
-        if n <= self.limit:
-            self.log.warning("drive: rejected %s [%s]", detail, reason)
-            if n == self.limit:
-                self.log.warning("drive: further %s messages suppressed (counted)", reason)
 
     def ignore(self, reason: str) -> None:
         self.ignored[reason] = self.ignored.get(reason, 0) + 1
@@ -126,15 +120,17 @@ class RxLog:
 
 class Cia402Node:
     """The drive on a bus: the receive loop, the record and the summary (`run_node`'s
-    NodeLoop)."""
+    NodeLoop). `plant`: the axis (None: the thesis' plant of `cfg.plant`)."""
 
     def __init__(self, bus: Any, cfg: Cia402Config, od: Any = None,
-                 logger: logging.Logger | None = None, heartbeat: bool = True) -> None:
+                 logger: logging.Logger | None = None, heartbeat: bool = True,
+                 plant: AxisPlant | None = None) -> None:
         self.bus, self.cfg = bus, cfg
         self.log = logger or log
         self.rx = RxLog(self.log)
         # the heartbeat producer is the bus's periodic send (none for the warm-up)
-        self.drive = Cia402Drive(cfg, self._send, bus if heartbeat else None, self.log, od)
+        self.drive = Cia402Device(cfg, self._send, bus if heartbeat else None, self.log, od,
+                                  plant)
         self.clock = ClockMap()
         self.rows: deque[tuple[Any, ...]] = deque(maxlen=ROWS_KEPT)
         self.ticks = 0  # record rows produced
@@ -148,7 +144,7 @@ class Cia402Node:
         self.misses = 0
         self.late_ticks: list[int] = []
         self.sync = {"received": 0, "processed": 0, "counter_gaps": 0, "lost": 0}
-        self.last_counter: int | None = None
+        self.sync_counter = SyncCounter()  # the SYNCs taken (0x1019 its overflow value)
         self.sync0: tuple[int, int, float] | None = None  # (instant, tick, dt) anchor
         self.tx_errors = 0
         self.t_start = time.monotonic()
@@ -190,12 +186,13 @@ class Cia402Node:
         self.rx.stats.received += 1
         if msg.arbitration_id not in self.own or msg.is_extended_id:
             self.last_frame_ns = now  # the udp transport's echoes do not keep us busy
-        if msg.is_error_frame:
-            self.rx.reject("ErrorFrame", "CAN error frame")
-        elif msg.is_extended_id or msg.is_fd:
+        kind = not_classic(msg)
+        if kind is NotClassic.ERROR:
+            self.rx.reject("ErrorFrame", kind.value)
+        elif kind is NotClassic.EXTENDED or kind is NotClassic.FD:
             self.rx.reject("NotClassicCan", f"0x{msg.arbitration_id:X}: not a classic "
                            "11-bit frame")
-        elif msg.is_remote_frame:
+        elif kind is NotClassic.REMOTE:
             self.rx.ignore("remote_frame")
         else:
             handler = self.handlers.get(msg.arbitration_id)
@@ -232,23 +229,22 @@ class Cia402Node:
         except CobError as exc:
             self.rx.reject("BadSync", str(exc))
             return
-        overflow = d.objects.get(eds.SYNC_OVERFLOW)
+        sc = self.sync_counter
+        overflow = sc.overflow = d.objects.get(eds.SYNC_OVERFLOW)
         if overflow:
             if counter is None or counter > overflow:
                 self.rx.reject("BadSync", f"SYNC counter {counter} with 0x1019 = {overflow}")
                 return
-            if self.last_counter is not None:
-                expected = self.last_counter % overflow + 1
-                if counter != expected:
-                    missing = (counter - expected) % overflow
-                    self.sync["counter_gaps"] += 1
-                    self.sync["lost"] += missing
-                    self.rx.stats.skips += 1
-                    self.rx.stats.lost += missing
-                    if self.sync["counter_gaps"] <= 20:
-                        self.log.warning("drive: SYNC counter %d after %d: %d SYNC(s) lost",
-                                         counter, self.last_counter, missing)
-            self.last_counter = counter
+            missing = sc.gap(counter)
+            if missing:
+                self.sync["counter_gaps"] += 1
+                self.sync["lost"] += missing
+                self.rx.stats.skips += 1
+                self.rx.stats.lost += missing
+                if self.sync["counter_gaps"] <= 20:
+                    self.log.warning("drive: SYNC counter %d after %d: %d SYNC(s) lost",
+                                     counter, sc.last, missing)
+            sc.take(counter)
         self.rx.stats.accepted += 1
         self.sync["processed"] += 1
         lateness = 0

@@ -26,6 +26,7 @@ from canopen.objectdictionary import ODVariable
 from canopen.sdo import SdoAbortedError
 
 from controller.bus.canopen import cia402, cob, eds
+from controller.bus.canopen.heartbeat import ConsumerEntry
 from controller.bus.canopen.pdo import DATA_TYPES, MAX_PDO_BITS, MappingEntry, PdoCodec
 
 #: SDO abort codes (CiA 301 table 22) the drive answers with.
@@ -231,10 +232,13 @@ class DriveObjects:
             if value == 1 or value > cob.SYNC_COUNTER_MAX:
                 raise abort(ABORT_VALUE_RANGE)
         elif index == eds.HEARTBEAT_CONSUMER and sub >= 1:
-            node, ms = value >> 16 & 0xFF, value & 0xFFFF
-            if value >> 24 or (ms and not 1 <= node <= 127):
+            try:
+                entry = ConsumerEntry.parse(value)
+            except ValueError:
+                raise abort(ABORT_VALUE_RANGE) from None
+            if entry.time_ms and not entry.used:  # a time for node-ID 0 or above 127
                 raise abort(ABORT_VALUE_RANGE)
-            if ms and node == self.node_id:
+            if entry.used and entry.node_id == self.node_id:
                 raise abort(ABORT_INCOMPATIBLE)
         elif index == eds.ERROR_HISTORY and sub == 0 and value != 0:
             raise abort(ABORT_VALUE_RANGE)  # only 0: clear the history

@@ -2,8 +2,8 @@
 object dictionary from the EDS) on a network without a notifier, the NMT states with the
 boot-up message and the heartbeat producer (0x1017), the heartbeat consumer (0x1016),
 EMCY with the error register (0x1001) and history (0x1003), and the PDO channels of the
-current configuration. The device profile (`cia402_drive.Cia402Drive`) builds on it
-through the hooks `tick`, `enabled`, `written` and `configured`.
+current configuration. The device profile (`device.Cia402Device`) builds on it through
+the hooks `tick`, `enabled`, `written` and `configured`.
 
 canopen's NmtSlave does not run the reset / boot-up sequence itself; `nmt_to` does, with
 `NmtSlave.send_command`, so its heartbeat producer (``bus.send_periodic``) follows the
@@ -24,6 +24,7 @@ from canopen.sdo import SdoAbortedError
 
 from controller.bus.canopen import cia402, cob, eds
 from controller.bus.canopen.cob import NmtCommand, NmtState
+from controller.bus.canopen.heartbeat import ConsumerEntry
 from plant_emulator.drives.cia402.objects import COB_ID_MASK, DriveObjects, PdoChannel
 
 Send = Callable[[int, bytes], None]
@@ -142,8 +143,8 @@ class CanopenSlave:
         self.tpdos = [ch for ch in channels if ch.kind == "TPDO"]
         self.tpdo_due = [0] * len(self.tpdos)
         self._tpdo_names = [ch.name for ch in self.tpdos]
-        hb = o.get(eds.HEARTBEAT_CONSUMER, 1)
-        node, ms = hb >> 16 & 0x7F, hb & 0xFFFF
+        hb = ConsumerEntry.parse(o.get(eds.HEARTBEAT_CONSUMER, 1))
+        node, ms = (hb.node_id, hb.time_ms) if hb.used else (0, 0)
         if (node, ms) != (self.hb_node, self.hb_ms):
             self.hb_node, self.hb_ms, self.hb_last_ns = node, ms, None
         self.configured()

@@ -17,7 +17,7 @@ import pytest
 from controller.bus.canopen import cia402, cob, eds
 from controller.bus.canopen.cia402 import State
 from controller.drives.canopen_setup import Cia402Settings
-from controller.drives.cia402 import Cia402Drive
+from controller.drives.cia402 import Cia402Master
 from controller.fixed.registry import ControlSpec
 from controller.node import ControllerNode, Limits, NodeConfig
 from plant_emulator.drives.cia402.device import Cia402Config
@@ -80,7 +80,7 @@ class Bench:
         limits = Limits(100.0)
         scaling = s.axis_scaling(od, limits.force)
         spec = ControlSpec("ramp", "pid", rate_hz)
-        self.master = Cia402Drive(self.mbus, s, round(1e9 / rate_hz), scaling, od)
+        self.master = Cia402Master(self.mbus, s, round(1e9 / rate_hz), scaling, od)
         self.node = ControllerNode(self.mbus, NodeConfig(
             spec, ticks, stale_cycles=50, limits=limits, idle_exit=10.0,
             wall_clock_ticks=not lockstep), self.master)

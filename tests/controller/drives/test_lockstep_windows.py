@@ -9,7 +9,7 @@ import pytest
 
 from controller.bus.canopen.cia402 import AxisScaling
 from controller.drives.canopen_setup import MAX_HEARTBEAT_MS, Cia402Settings
-from controller.drives.cia402 import Cia402Drive
+from controller.drives.cia402 import Cia402Master
 from controller.fixed.registry import ControlSpec
 from controller.node import NodeConfig
 from controller.runtime.timing import LOCKSTEP_WINDOW_S
@@ -39,7 +39,7 @@ def test_a_late_drive_heartbeat_faults_in_real_time_only(lockstep: bool, faults:
     """1 s without the drive's heartbeat: a fault in real time (350 ms), nothing in lockstep
     (a slow machine, not a lost drive)."""
     with can.Bus(interface="virtual", channel="lockstep-windows") as bus:
-        master = Cia402Drive(bus, Cia402Settings(NODE, lockstep=lockstep), 1_000_000,
+        master = Cia402Master(bus, Cia402Settings(NODE, lockstep=lockstep), 1_000_000,
                              SCALING, od=object())
         master.last_heartbeat_ns = 0
         now = 1_000_000_000

@@ -5,6 +5,7 @@ SYNC and PDOs, a python-can reader for what the drive sends)."""
 from __future__ import annotations
 
 import json
+import logging
 import math
 import subprocess
 import sys
@@ -23,10 +24,16 @@ from controller.bus.canopen.cob import NmtCommand
 from controller.bus.canopen.pdo import MappingEntry, PdoCodec
 from controller.bus.own.frames import Mode
 from controller.runtime.records import from_jsonable, read_json
-from plant_emulator.drives.cia402.device import RECORD_COLUMNS, Cia402Config, StateEvent
+from plant_emulator.drives.cia402.device import (
+    RECORD_COLUMNS,
+    Cia402Config,
+    Cia402Device,
+    StateEvent,
+)
 from plant_emulator.drives.cia402.node import Cia402Node, Cia402Summary, SyncStats
 from plant_emulator.drives.own import RECORD_COLUMNS as FRICTION_HIL_COLUMNS
 from plant_emulator.drives.own import DriveSummary
+from plant_emulator.plant.params import PlantParams
 from plant_emulator.plant.stepper import Plant, PlantState
 
 NID = 5
@@ -896,3 +903,132 @@ def test_disk_full_in_the_drive_names_enospc_and_the_record_reads_back(
     n = len(back["tick"])
     assert 0 < n < 61 and back["tick"] == [float(k) for k in range(n)]
     assert rig.node.exit_code() == 1
+
+
+# ---------------------------------------------------------------------------------------
+# The device's logic without a bus and without the physics: `Cia402Device` driven by
+# method calls, on an injected frictionless mass whose motion is exact.
+
+
+class FreeMass:
+    """A frictionless unit mass: the exact motion under a force held over dt, and every
+    (force, dt) it was given. The plant the CiA 402 logic is tested on without the
+    thesis' friction and its stiff integrator."""
+
+    def __init__(self) -> None:
+        self.params = PlantParams()
+        self.steps: list[tuple[float, float]] = []
+
+    def advance(self, s: PlantState, force: float, dt: float) -> PlantState:
+        self.steps.append((force, dt))
+        a = force / self.params.m
+        return PlantState(s.x + s.v * dt + a * dt * dt / 2, s.v + a * dt, 0.0, force,
+                          s.t + dt, 0.0)
+
+    def friction(self, s: PlantState) -> float:
+        return 0.0
+
+
+class Bare:
+    """`Cia402Device` with its frames collected in a list: NMT, SDO, RPDO and SYNC are
+    method calls, time is the `now` each call is given."""
+
+    def __init__(self, **cfg: object) -> None:
+        self.out: list[tuple[int, bytes]] = []
+        self.mass = FreeMass()
+        self.d = Cia402Device(Cia402Config(NID, **cfg),  # type: ignore[arg-type]
+                              lambda can_id, data: self.out.append((can_id, data)),
+                              log=logging.getLogger("drive.bare"), plant=self.mass)
+        self.now = 0
+        self.rows: list[tuple] = []
+        self.d.boot()
+        self.d.on_nmt(NmtCommand.START)
+        self.d.on_sdo(bytes((0x2F, 0x60, 0x60, 0, cia402.MODE_CST, 0, 0, 0)), 0.0)
+        self.rpdo = self.d.rpdos[cob.rpdo_id(1, NID)]
+
+    def step(self, cw: int | None = None, torque: int = 0, data: bytes | None = None
+             ) -> tuple[int, int]:
+        """RPDO1 (if `cw` or raw `data`), SYNC a period later: (statusword, position)."""
+        self.now += round(self.d.dt * 1e9)
+        if cw is not None or data is not None:
+            ok = self.d.on_rpdo(self.rpdo, data if data is not None else
+                                RPDO1.encode(cw, torque), self.now)
+            assert ok is (data is None)
+        row = self.d.on_sync(self.now, 0, None)
+        if row is not None:
+            self.rows.append(row)
+        tpdo1 = [TPDO1.decode(d) for i, d in self.out if i == cob.tpdo_id(1, NID)]
+        return tpdo1[-1]
+
+    def enable(self) -> None:
+        for cw in (0x06, 0x07, 0x0F):
+            word, _ = self.step(cw)
+        assert state_of(word) is State.OPERATION_ENABLED and self.d.k == 0
+
+    def emcy(self) -> list[int]:
+        return [cob.Emcy.decode(d).code for i, d in self.out if i == cob.emcy_id(NID)]
+
+
+def test_the_plant_gets_each_target_one_period_later_and_feedback_is_its_motion() -> None:
+    """The walk to OPERATION ENABLED starts the plant clock (nothing integrated before);
+    then the target of the RPDO before SYNC k is the force over [t_k, t_k+1), limited to
+    0x6072 and quantised to per mille; the position TPDO1 sends is the plant's."""
+    b = Bare()
+    assert b.mass.steps == []
+    b.enable()
+    assert b.mass.steps == []  # tick 0: the plant has not moved yet
+    lim = b.d.scaling.max_torque_permille
+    for torque in (300, -120, 30000):
+        b.step(0x0F, torque)
+    _, pos = b.step(0x0F, 0)
+    npp = b.d.scaling.newton_per_permille
+    assert [f for f, _ in b.mass.steps] == [0.0, 300 * npp, -120 * npp, lim * npp]
+    assert {dt for _, dt in b.mass.steps} == {b.d.dt} == {1e-3}  # 0x60C2 of the EDS
+    assert pos == b.d.scaling.increments(b.d.s.x) and b.d.s.x != 0.0
+    assert [r[0] for r in b.rows] == [0, 1, 2, 3, 4]  # a row per tick, from tick 0
+    assert b.rows[-1][COL["u_applied"]] == 0.0 and b.emcy() == []
+
+
+def test_an_rpdo_timeout_brakes_the_mass_to_standstill_then_faults() -> None:
+    """0x2002 SYNCs without an RPDO in OPERATION ENABLED: EMCY 0x8250 once, FAULT
+    REACTION ACTIVE, the brake opposes the motion within m 0x6085 until |v| is inside the
+    standstill window 0x2004 (no friction helps on this mass), then FAULT with no force."""
+    b = Bare()
+    b.enable()
+    for _ in range(20):
+        b.step(0x0F, 500)
+    v0 = b.d.s.v
+    assert v0 > 0
+    word = 0
+    for _ in range(int(b.d.objects.get(eds.RPDO_TIMEOUT_PERIODS))):
+        word, _ = b.step()
+    assert state_of(word) is State.FAULT_REACTION_ACTIVE and b.emcy() == [0x8250]
+    decel = b.d.objects.get(eds.QUICK_STOP_DECELERATION) / b.d.scaling.increments_per_m
+    npp = b.d.scaling.newton_per_permille
+    speeds = [b.d.s.v]
+    while state_of(word) is State.FAULT_REACTION_ACTIVE and len(speeds) < 2000:
+        word, _ = b.step()
+        speeds.append(b.d.s.v)
+    assert state_of(word) is State.FAULT and b.d.torque == 0 and b.emcy() == [0x8250]
+    brakes = [f for f, _ in b.mass.steps[-(len(speeds) - 1):-1]]
+    assert all(f < 0 and -f <= b.mass.params.m * decel + npp for f in brakes), brakes
+    assert speeds == sorted(speeds, reverse=True)
+    assert abs(b.d.s.v) * b.d.scaling.increments_per_m <= b.d.objects.get(
+        eds.STANDSTILL_WINDOW)
+
+
+def test_a_short_rpdo_faults_at_once_and_bit_7_resets_it_once_stopped() -> None:
+    """An RPDO1 of 3 bytes: EMCY 0x8210 before the next SYNC, the fault reaction (at
+    rest: one period, then FAULT), then controlword 0x00, 0x80 (the rising edge) resets
+    it with EMCY 0x0000 and the drive is in SWITCH ON DISABLED, the plant never pushed."""
+    b = Bare()
+    b.enable()
+    b.step(data=b"\x0f\x00\x2c")
+    assert b.emcy() == [cia402.ERR_PDO_LENGTH]
+    assert b.d.state in (State.FAULT_REACTION_ACTIVE, State.FAULT)
+    word, _ = b.step()
+    assert state_of(word) is State.FAULT
+    b.step(0x00)
+    word, _ = b.step(0x80)
+    assert state_of(word) is State.SWITCH_ON_DISABLED and b.emcy() == [0x8210, 0x0000]
+    assert {f for f, _ in b.mass.steps} == {0.0}
