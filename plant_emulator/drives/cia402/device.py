@@ -56,14 +56,13 @@ from controller.bus.own.frames import Mode
 from controller.runtime.timing import LOCKSTEP_WINDOW_S, RunMode, now_ns
 from plant_emulator.drives.cia402.objects import PdoChannel
 from plant_emulator.drives.cia402.slave import CanopenSlave, Send
+from plant_emulator.drives.own import RECORD_COLUMNS as OWN_COLUMNS
 from plant_emulator.plant.params import PlantParams
 from plant_emulator.plant.stepper import Plant, PlantState
 
 #: The record's columns: those of `plant_emulator.drives.own.RECORD_COLUMNS`, then statusword,
 #: target torque (per mille) and the SYNC counter (0: none; -1: the drive's own timer).
-RECORD_COLUMNS = ("tick", "t", "x", "v", "z", "u_applied", "F", "cmd_tick", "late", "mode",
-                  "wake_ns", "lateness_ns", "fb_tx_ns", "compute_ns", "cmd_rx_ns",
-                  "statusword", "target_permille", "sync_counter")
+RECORD_COLUMNS = (*OWN_COLUMNS, "statusword", "target_permille", "sync_counter")
 
 FAULT_REASONS = {cia402.ERR_RPDO_TIMEOUT: "rpdo_timeout", cia402.ERR_SYNC_LOST: "sync_lost",
                  cia402.ERR_HEARTBEAT: "heartbeat_lost", cia402.ERR_PDO_LENGTH: "pdo_length",

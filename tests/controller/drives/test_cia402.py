@@ -10,16 +10,21 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
+from pathlib import Path
 
 import can
 import pytest
 
 from controller.bus.canopen import cia402, cob, eds
 from controller.bus.canopen.cia402 import State
+from controller.bus.canopen.cob import NmtState
+from controller.bus.canopen.heartbeat import ConsumerEntry
+from controller.drives.base import DriveError
 from controller.drives.canopen_setup import Cia402Settings
-from controller.drives.cia402 import Cia402Master
+from controller.drives.cia402 import Cia402Master, Cia402MasterSummary, EmcySeen
 from controller.fixed.registry import ControlSpec
-from controller.node import ControllerNode, Limits, NodeConfig
+from controller.node import ControllerNode, ControllerSummary, Limits, NodeConfig
+from controller.runtime.records import from_jsonable, read_json
 from plant_emulator.drives.cia402.device import Cia402Config
 from plant_emulator.drives.cia402.node import Cia402Node
 
@@ -109,10 +114,17 @@ class Bench:
     def send(self, can_id: int, data: bytes) -> None:
         self.probe.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
 
+    def start_drive(self) -> None:
+        if self.drive_thread.ident is None:
+            self.drive_thread.start()
+
     def run(self) -> None:
-        self.drive_thread.start()
+        self.start_drive()
         try:
             self.node.run()
+        except BaseException:
+            self.drive.stop_requested = True  # the master never ended the session
+            raise
         finally:
             self.drive_thread.join(15)
             assert not self.drive_thread.is_alive(), "the drive did not end"
@@ -350,3 +362,129 @@ def test_rows_are_not_retained_by_the_master_or_the_drive() -> None:
     d = b.drive.summary()
     assert d.ticks >= 1500 and len(b.drive.rows) == DRIVE_ROWS_KEPT < d.ticks
     assert b.drive.rows[-1][0] == d.ticks - 1
+
+
+def _wait(cond: Callable[[], bool], what: str, seconds: float = 5.0) -> None:
+    end = time.monotonic() + seconds
+    while not cond():
+        assert time.monotonic() < end, f"timed out waiting for {what}"
+        time.sleep(0.002)
+
+
+def _summary_via_json(b: Bench, tmp: Path) -> Cia402MasterSummary:
+    """controller.json as the node writes it, read back: the profile's part."""
+    b.node.finish(tmp / "controller.json")
+    s = from_jsonable(ControllerSummary, read_json(tmp / "controller.json"))
+    assert s.profile == "cia402" and isinstance(s.drive, dict), s.drive
+    return from_jsonable(Cia402MasterSummary, s.drive)
+
+
+def test_set_up_walk_and_the_safe_shutdown_at_the_end_of_the_run(tmp_path: Path) -> None:
+    """The master configures the drive by SDO (cycle, SYNC counter, torque limit, the
+    0x1016 consumer entry watching the master, CST), walks it SWITCH ON DISABLED ->
+    READY TO SWITCH ON -> SWITCHED ON -> OPERATION ENABLED (tick 0 is the first cycle
+    there), runs every tick in order, then disables operation (SWITCHED ON, no torque)
+    and puts the drive in NMT PRE-OPERATIONAL; controller.json says so."""
+    b = Bench(ticks=20)
+    b.run()
+    assert not b.node.fault_events and b.node.exit_code() == 0, b.reasons()
+    assert b.ticks == list(range(20))
+    d = b.drive.drive
+    o = d.objects
+    assert o.get(eds.CYCLE_PERIOD) == 10_000 and o.get(eds.MODES) == cia402.MODE_CST
+    assert o.get(eds.SYNC_OVERFLOW) == b.master.cfg.sync_overflow == cob.SYNC_COUNTER_MAX
+    assert o.get(eds.MAX_TORQUE) == b.master.scaling.max_torque_permille
+    assert ConsumerEntry.parse(o.get(eds.HEARTBEAT_CONSUMER, 1)) == ConsumerEntry(
+        b.master.s.master_id, b.master.s.master_heartbeat_window_ms)
+    assert (d.hb_node, d.hb_ms) == (127, b.master.s.master_heartbeat_window_ms)
+    assert [e.state for e in d.states] == [
+        "SWITCH ON DISABLED", "READY TO SWITCH ON", "SWITCHED ON", "OPERATION ENABLED",
+        "SWITCHED ON"]
+    assert [e.state for e in d.nmt_events][-2:] == ["OPERATIONAL", "PRE_OPERATIONAL"]
+    assert d.torque == 0 and not d.faulted and b.master.session_over
+    assert b.master.tx["NMT"] == 2  # start, then pre-operational
+    s = _summary_via_json(b, tmp_path)
+    assert s.emcy == [] and s.state == "SWITCHED ON" and s.sync_overflow == 240
+    assert s.torque_limit_permille == b.master.scaling.max_torque_permille
+
+
+def test_a_drive_emcy_mid_run_latches_and_reaches_controller_json(tmp_path: Path) -> None:
+    """The drive's own fault (an RPDO1 of 3 bytes from the probe: 0x8210 PDO length):
+    its EMCY latches PEER_FAULT naming the code, the drive ends with no torque, and the
+    EMCY is in controller.json with the tick it came at."""
+    b = Bench()
+    b.at_tick(30, lambda: b.send(cob.rpdo_id(1, NID), b"\x0f\x00\x2c"))
+    b.run()
+    assert b.node.latched.name == "PEER_FAULT" and b.node.exit_code() == 1, b.reasons()
+    assert "the drive sent EMCY 0x8210" in b.reasons()[0], b.reasons()
+    b.assert_tick_never_jumped()
+    b.assert_drive_safe()
+    s = _summary_via_json(b, tmp_path)
+    assert [e.code for e in s.emcy] == [cia402.ERR_PDO_LENGTH]
+    assert s.emcy[0] == EmcySeen(s.emcy[0].tick, 0x8210, cia402.error_text(0x8210))
+    assert 30 <= s.emcy[0].tick <= 32
+
+
+def test_the_drives_heartbeat_lost_latches_and_the_drive_is_left_safe() -> None:
+    """Real time at 100 Hz: the drive's heartbeat producer stops at tick 20 (its loop
+    still answers every SYNC): after the 350 ms window the master latches PEER_FAULT,
+    disables operation and ends the session."""
+    b = Bench(lockstep=False, ticks=300)
+    b.at_tick(20, lambda: b.drive.drive.node.nmt.stop_heartbeat())
+    b.run()
+    assert b.node.latched.name == "PEER_FAULT" and b.node.exit_code() == 1, b.reasons()
+    assert "no heartbeat from the drive" in b.reasons()[0], b.reasons()
+    assert b.node.fault_events[0].tick >= 20 + 30  # not before the window
+    b.assert_tick_never_jumped()
+    b.assert_drive_safe()
+    assert b.drive.drive.nmt is NmtState.PRE_OPERATIONAL
+
+
+def _fault_before_the_master(b: Bench) -> None:
+    """The drive in FAULT before the master starts: a third node (0x10) made the drive
+    watch its heartbeat (0x1016 by SDO), sent one and went silent (0x8130)."""
+    b.start_drive()
+    _wait(lambda: b.drive.drive.nmt is NmtState.PRE_OPERATIONAL, "the drive's boot-up")
+    entry = ConsumerEntry(0x10, 100).encode()
+    b.send(cob.SDO_RX_BASE + NID, bytes((0x23, 0x16, 0x10, 1)) + entry.to_bytes(4, "little"))
+    _wait(lambda: b.drive.drive.hb_node == 0x10, "the SDO write of 0x1016")
+    b.send(cob.heartbeat_id(0x10), cob.heartbeat_data(NmtState.OPERATIONAL))
+    _wait(lambda: b.drive.drive.state is State.FAULT, "FAULT (heartbeat of node 0x10)")
+
+
+def test_a_drive_found_in_fault_refuses_the_run_with_the_cause() -> None:
+    b = Bench()
+    _fault_before_the_master(b)
+    with pytest.raises(DriveError, match=r"in FAULT .*0x8130.*--fault-reset"):
+        b.run()
+    assert b.node.cycles == 0 and b.drive.drive.state is State.FAULT
+
+
+def test_with_fault_reset_the_walk_resets_the_drive_and_the_run_completes() -> None:
+    """The same drive with ``fault_reset``: the walk sends the rising edge of bit 7 until
+    the drive accepts it (once the master's heartbeat, which it now watches, came), then
+    enables it; every tick runs and the run ends unfaulted."""
+    b = Bench(ticks=20, fault_reset=True)
+    _fault_before_the_master(b)
+    b.run()
+    assert not b.node.fault_events and b.node.exit_code() == 0, b.reasons()
+    assert b.ticks == list(range(20))
+    states = [e.state for e in b.drive.drive.states]
+    assert states[states.index("FAULT"):][:2] == ["FAULT", "SWITCH ON DISABLED"], states
+    assert [e.code for e in b.drive.drive.emcy] == [cia402.ERR_HEARTBEAT, 0x0000]
+
+
+def test_a_drive_leaving_operation_enabled_without_an_emcy_latches() -> None:
+    """A third party's RPDO1 "quick stop" (controlword 0x02) between the master's command
+    and the SYNC: the drive enters QUICK STOP ACTIVE (no EMCY: no fault of its own); the
+    statusword alone latches PEER_FAULT, named."""
+    b = Bench()
+    _before_sync_at(b, 40, lambda: b.send(cob.rpdo_id(1, NID),
+                                          b.master.cfg.rpdo.encode(0x02, 0)))
+    b.run()
+    assert b.node.latched.name == "PEER_FAULT" and b.node.exit_code() == 1, b.reasons()
+    assert "left OPERATION ENABLED" in b.reasons()[0] and "QUICK STOP ACTIVE" in \
+        b.reasons()[0], b.reasons()
+    assert b.node.fault_events[0].tick in (40, 41) and b.master.emcy == []
+    b.assert_tick_never_jumped()
+    b.assert_drive_safe()

@@ -29,5 +29,5 @@ def test_the_reserved_bits_and_out_of_range_fields_are_refused() -> None:
         ConsumerEntry.parse(0x0105_0064)
     with pytest.raises(ValueError, match="node-ID"):
         ConsumerEntry(256, 100).encode()
-    with pytest.raises(ValueError, match="0..65535"):
+    with pytest.raises(ValueError, match=r"0\.\.65535"):
         ConsumerEntry(5, 0x1_0000).encode()
