@@ -20,7 +20,8 @@ $(STAMP): pyproject.toml setup.py plant_emulator/plant/_lugre.c \
 # 1 kHz, on vcan0 if present, else udp_multicast confined to lo in a private netns.
 demo: $(STAMP)
 	$(VENV)/bin/friction-hil hil --task ramp --controller adaptive --arith fixed \
-	    --pe 0.01@2 --duration 30 --mode realtime --stale-cycles 50 --out out/demo
+	    --pe 0.01@2 --duration 30 --mode realtime --stale-cycles 50 --cmd-timeout-cycles 50 \
+	    --out out/demo
 
 # The chapter 2 PID baselines offline (figures 2-7, 2-8, 2-9).
 baselines: $(STAMP)
