@@ -32,8 +32,9 @@ from collections.abc import Callable  # noqa: E402
 import numpy as np  # noqa: E402
 
 from controller.analysis.sweep import sweep_grid  # noqa: E402
-from controller.bench.batch import plan_chunks, run_batch, run_chunk  # noqa: E402
-from controller.bench.batched import BatchResult, run_batched_loop  # noqa: E402
+from controller.bench.batch import run_batch  # noqa: E402
+from controller.bench.batched_loop import BatchResult, run_batched_loop  # noqa: E402
+from controller.bench.chunks import plan_chunks, run_chunk  # noqa: E402
 from controller.bench.scenario import Scenario, run_scenario  # noqa: E402
 
 GAMMAS, AMPS = [1.0, 10.0, 100.0], [0.0, 0.005, 0.01, 0.02]

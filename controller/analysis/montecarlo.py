@@ -28,7 +28,9 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from controller.analysis.plots import new_figure, save_figure
-from controller.bench.batch import DEFAULT_CHUNK, BatchResult, run_batch
+from controller.bench.batch import run_batch
+from controller.bench.batched_loop import BatchResult
+from controller.bench.chunks import DEFAULT_CHUNK
 from controller.bench.metrics import ESTIMATES
 from controller.bench.scenario import Scenario
 from controller.law.params import ControllerParams

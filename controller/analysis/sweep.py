@@ -11,7 +11,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from controller.analysis.plots import new_figure, save_figure
-from controller.bench.batch import DEFAULT_CHUNK, run_batch
+from controller.bench.batch import run_batch
+from controller.bench.chunks import DEFAULT_CHUNK
 from controller.bench.scenario import Scenario
 from controller.law.reference import Tone
 from controller.runtime.records import write_csv

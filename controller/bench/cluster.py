@@ -3,7 +3,7 @@ than one machine.
 
 `Cluster.connect("tcp://HOST:PORT")` reaches the scheduler (a clear `ClusterError` if it
 cannot, or if its workers run another friction-hil), and `run_chunks` submits one task a
-chunk (`controller.bench.batch.run_chunk`: the scenarios go pickled, the results come
+chunk (`controller.bench.chunks.run_chunk`: the scenarios go pickled, the results come
 back; no trace travels). Every worker needs this package installed, same version. Dask is
 imported here only, when a cluster is asked for, so no other command pays for it.
 """
@@ -13,12 +13,10 @@ from __future__ import annotations
 import sys
 import uuid
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-from controller.bench.batched import BatchResult
-
-if TYPE_CHECKING:
-    from controller.bench.batch import Chunk, _Progress
+from controller.bench.batched_loop import BatchResult
+from controller.bench.chunks import Chunk, Progress, run_chunk
 
 
 class ClusterError(RuntimeError):
@@ -85,12 +83,10 @@ class Cluster:
         """Worker threads of the cluster (the number of chunks it runs at once)."""
         return max(1, sum(self.client.nthreads().values()))
 
-    def run_chunks(self, chunks: Sequence[Chunk], progress: _Progress
+    def run_chunks(self, chunks: Sequence[Chunk], progress: Progress
                    ) -> list[list[BatchResult]]:
         """Each chunk's results, in order; progress counts finished chunks."""
         from distributed import as_completed
-
-        from controller.bench.batch import run_chunk
 
         token = uuid.uuid4().hex[:8]
         futures = [self.client.submit(run_chunk, c.scenarios, c.batched, pure=False,

@@ -20,7 +20,7 @@ def second_half(trace: Trace) -> slice:
 
 def mean_in_time_order(values: np.ndarray) -> float:
     """Mean with the sum taken sample after sample, ((q0 + q1) + q2) + ..., the order in
-    which a streamed run (`controller.bench.batched`) accumulates it, so both give the
+    which a streamed run (`controller.bench.batched_loop`) accumulates it, so both give the
     same bits (numpy's own mean sums pairwise)."""
     return float(np.add.accumulate(values)[-1] / len(values))
 

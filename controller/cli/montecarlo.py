@@ -31,7 +31,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
         sample_scenarios,
         write_study,
     )
-    from controller.bench.batch import one_by_one_note
+    from controller.bench.chunks import one_by_one_note
 
     base = scenario_from_args(args)
     check_cluster_arguments(args)

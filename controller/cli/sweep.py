@@ -42,7 +42,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     check_cluster_arguments(args)
     check_out_dir(args.out, ("sweep.csv", "sweep.png"))
     n = len(args.gamma) * len(args.pe_amplitude)
-    from controller.bench.batch import one_by_one_note
+    from controller.bench.chunks import one_by_one_note
 
     note = one_by_one_note([scenario])
     if note is not None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from controller.analysis.sweep import run_sweep, sweep_grid
-from controller.bench.batch import run_one
+from controller.bench.chunks import run_one
 from controller.bench.scenario import Scenario
 
 

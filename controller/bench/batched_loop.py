@@ -9,7 +9,7 @@ scenario). Each scenario's trace is bit for bit its one-by-one run.
 The figures of `controller.bench.metrics.summarize` and `estimate_drift` are accumulated
 while the run goes (blocks of ticks, sums in time order), so thousands of scenarios need
 no trace; `keep_traces=True` keeps them (the equality tests, or when asked). Scenarios of
-one call share the rate and the duration (`controller.bench.batch` groups them).
+one call share the rate and the duration (`controller.bench.chunks` groups them).
 """
 
 from __future__ import annotations

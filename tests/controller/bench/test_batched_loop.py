@@ -1,4 +1,4 @@
-"""The batched closed loop (controller.bench.batched) against the one-by-one run: every
+"""The batched closed loop (controller.bench.batched_loop) against the one-by-one run: every
 controller it takes on every plant variant, trace and summary bit for bit; streamed
 figures equal to `summarize`; results independent of the chunk a scenario runs in."""
 
@@ -9,8 +9,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from controller.bench.batch import plan_chunks, run_batch, run_chunk, run_one
-from controller.bench.batched import run_batched_loop, unbatched
+from controller.bench.batch import run_batch
+from controller.bench.batched_loop import run_batched_loop, unbatched
+from controller.bench.chunks import plan_chunks, run_chunk, run_one
 from controller.bench.metrics import ESTIMATES, estimate_drift
 from controller.bench.scenario import Scenario, run_scenario
 from controller.law.batched import TELEMETRY
