@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml setup.py plant_emulator/plant/_lugre.c \
 		plant_emulator/plant/ros3p.h plant_emulator/plant/_lugre_batch.c controller/law/_batched.c
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet -e '.[dev,plot,cluster]'
 	@touch $(STAMP)
 
 # The HIL harness on the thesis' task 1 with p.e., fixed-point controller, real time at

@@ -46,9 +46,9 @@ def _cantools_encode_feedback(fb: frames.Feedback) -> bytes:
     return bytes(data)
 
 
-def _cantools_decode(arbitration_id: int, data: bytes) -> frames.AnyFrame:
-    """The nodes' decode before the layouts were compiled: the same checks (DLC, CRC,
-    reserved bits, ranges), the values read by cantools."""
+def _cantools_decode_feedback(arbitration_id: int, data: bytes) -> frames.Feedback:
+    """The nodes' decode of a FEEDBACK frame before the layouts were compiled: the same
+    checks (DLC, CRC, reserved bits, ranges), the values read by cantools."""
     msg = DB.get_message_by_frame_id(arbitration_id)
     if len(data) != msg.length or data[7] != frame_crc(arbitration_id, data):
         raise frames.FrameError(arbitration_id, "bad frame")
@@ -58,8 +58,9 @@ def _cantools_decode(arbitration_id: int, data: bytes) -> frames.AnyFrame:
     if int.from_bytes(data, "little") & ~used:
         raise frames.FrameError(arbitration_id, "reserved bits")
     raw = msg.decode(data, decode_choices=False, scaling=False)
-    return frames._build(msg.name, {k: frames.from_raw(frames.SIGNAL_FORMATS[(msg.name, k)],
-                                                       int(v)) for k, v in raw.items()})
+    v = {k: frames.from_raw(frames.SIGNAL_FORMATS[(msg.name, k)], int(r))
+         for k, r in raw.items()}
+    return frames.Feedback(v["Position"], v["Velocity"], int(v["Tick"]))
 
 
 def main() -> None:
@@ -72,11 +73,11 @@ def main() -> None:
     msg = can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
                       is_extended_id=False)
     assert _cantools_encode_feedback(fb) == frame.data
-    assert _cantools_decode(frame.arbitration_id, frame.data) == frames.decode_can(msg)
+    assert _cantools_decode_feedback(frame.arbitration_id, frame.data) == frames.decode_can(msg)
     rows = [("FEEDBACK encode", _us(lambda: frames.encode_feedback(fb), n),
              _us(lambda: _cantools_encode_feedback(fb), n)),
             ("FEEDBACK check+decode", _us(lambda: frames.decode_can(msg), n),
-             _us(lambda: _cantools_decode(frame.arbitration_id, frame.data), n))]
+             _us(lambda: _cantools_decode_feedback(frame.arbitration_id, frame.data), n))]
 
     od = eds.load_od(node_id=5)
     rpdo, tpdo1, _ = (eds.codec(od, layout) for layout in eds.CST_PDOS)

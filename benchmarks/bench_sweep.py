@@ -35,6 +35,7 @@ from controller.analysis.sweep import sweep_grid  # noqa: E402
 from controller.bench.batch import run_batch  # noqa: E402
 from controller.bench.batched_loop import BatchResult, run_batched_loop  # noqa: E402
 from controller.bench.chunks import plan_chunks, run_chunk  # noqa: E402
+from controller.bench.extras import MissingExtra, require  # noqa: E402
 from controller.bench.scenario import Scenario, run_scenario  # noqa: E402
 
 GAMMAS, AMPS = [1.0, 10.0, 100.0], [0.0, 0.005, 0.01, 0.02]
@@ -144,6 +145,11 @@ def main() -> None:
     ap.add_argument("--scheduler", help="measure the Dask costs on this cluster instead "
                                         "of a LocalCluster")
     args = ap.parse_args()
+    if not args.no_dask:
+        try:
+            require("cluster")
+        except MissingExtra as exc:
+            ap.error(f"the Dask costs {exc}; or --no-dask")
     sizes = [int(s) for s in args.sizes.split(",")]
     n_steps = round(args.duration * 1000)
     print(f"sweep throughput: adaptive, task {args.task}, gamma x p.e. grid, v0 +-5 %, "

@@ -24,8 +24,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.figure import Figure
-from matplotlib.ticker import MaxNLocator
 
 from controller.analysis.plots import new_figure, save_figure
 from controller.bench.batch import run_batch
@@ -39,6 +37,8 @@ from controller.runtime.records import write_csv, write_json
 from plant_emulator.plant.params import PlantParams
 
 if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
     from controller.bench.cluster import Cluster
 
 SCOPES: dict[str, type] = {"plant": PlantParams, "controller": ControllerParams}
@@ -325,7 +325,9 @@ def _title(study: Study) -> str:
 def distribution_figure(study: Study) -> Figure:
     """Histogram and empirical CDF of the rms error, stick fraction and estimate drift,
     with the median and the 95th percentile marked."""
-    fig = new_figure(11.0, 10.0)
+    fig = new_figure(11.0, 10.0)  # requires the [plot] extra: matplotlib is there
+    from matplotlib.ticker import MaxNLocator
+
     for row, (name, label, scale) in enumerate(PLOTTED):
         v = np.sort(study.values(name)) * scale
         hist = fig.add_subplot(len(PLOTTED), 2, 2 * row + 1)

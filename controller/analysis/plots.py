@@ -4,7 +4,8 @@ Panels on a shared time axis: (1) position, actual vs desired (nominal, and with
 present), (2) tracking error xd_nom - x, (3) control force u and friction F (and the
 compensator's estimate f_hat when the trace has it), and (4) the parameter estimates
 theta_hat when the trace has them (chapter 5 figures). `plot_hysteresis` draws friction and
-its estimate against velocity (fig. 5-5).
+its estimate against velocity (fig. 5-5). matplotlib (the ``[plot]`` extra) is imported
+by `new_figure`, when a figure is drawn.
 """
 
 from __future__ import annotations
@@ -12,14 +13,17 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from controller.bench.closed_loop import Trace
+from controller.bench.extras import require
 from controller.bench.summary import HilSummary
 from plant_emulator.plant.params import PlantParams
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 FIGSIZE = (10.0, 8.0)
 DPI = 120
@@ -153,7 +157,12 @@ def save_figure(fig: Figure, path: str | Path, title: str = "") -> Path:
 
 
 def new_figure(width: float, height: float) -> Figure:
-    """A figure on the Agg canvas, without touching pyplot's global backend."""
+    """A figure on the Agg canvas, without touching pyplot's global backend. Raises
+    MissingExtra without matplotlib."""
+    require("plot")
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(width, height), dpi=DPI)
     FigureCanvasAgg(fig)
     return fig

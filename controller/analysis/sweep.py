@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from controller.analysis.plots import new_figure, save_figure
 from controller.bench.batch import run_batch
@@ -18,6 +17,8 @@ from controller.law.reference import Tone
 from controller.runtime.records import write_csv
 
 if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
     from controller.bench.cluster import Cluster
 
 SWEEP_COLUMNS = ("gamma", "pe_amplitude_m", "pe_hz", "max_abs_error_m", "rms_error_m",

@@ -4,8 +4,9 @@ than one machine.
 `Cluster.connect("tcp://HOST:PORT")` reaches the scheduler (a clear `ClusterError` if it
 cannot, or if its workers run another friction-hil), and `run_chunks` submits one task a
 chunk (`controller.bench.chunks.run_chunk`: the scenarios go pickled, the results come
-back; no trace travels). Every worker needs this package installed, same version. Dask is
-imported here only, when a cluster is asked for, so no other command pays for it.
+back; no trace travels). Every worker needs this package installed, same version. Dask
+(the ``[cluster]`` extra) is imported here only, when a cluster is asked for, so no other
+command pays for it or needs it.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import Any
 
 from controller.bench.batched_loop import BatchResult
 from controller.bench.chunks import Chunk, Progress, run_chunk
+from controller.bench.extras import require
 
 
 class ClusterError(RuntimeError):
@@ -43,13 +45,13 @@ class Cluster:
     @classmethod
     def connect(cls, address: str, timeout: float = 10.0) -> Cluster:
         """Connect to the scheduler at `address` (tcp://HOST:PORT); checks that it has
-        workers and that they run this friction-hil. Raises ClusterError."""
+        workers and that they run this friction-hil. Raises ClusterError, or MissingExtra
+        without dask.distributed (the ``[cluster]`` extra)."""
         if not address.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
             raise ClusterError(f"scheduler address {address!r} is not tcp://HOST:PORT")
-        try:
-            from distributed import Client
-        except ImportError as exc:  # a dependency of the package, but be plain about it
-            raise ClusterError(f"dask.distributed is not installed: {exc}") from None
+        require("cluster")
+        from distributed import Client
+
         try:
             client = Client(address, timeout=f"{timeout}s", set_as_default=False)
         except (OSError, TimeoutError) as exc:

@@ -14,7 +14,7 @@ import re
 import tempfile
 from pathlib import Path
 
-from controller.cli.errors import CliError
+from controller.cli.errors import CliError, require_extra
 from controller.fixed.registry import ARITHMETIC, ControlSpec
 from controller.law.params import ControllerParams
 from controller.law.reference import TASKS, Tone
@@ -96,9 +96,13 @@ def check_out_dir(out: str | None, files: tuple[str, ...] = ("summary.json",)) -
 
     Missing parents are created only under the working directory (``out/run``); a folder
     elsewhere needs its parent to exist, so a typo never makes folders at the root. The
-    output `files` must not exist as folders; a probe file is written and removed."""
+    output `files` must not exist as folders; a probe file is written and removed. A PNG
+    among them needs the ``[plot]`` extra (matplotlib)."""
     if out is None:
         return
+    figures = [name for name in files if name.endswith(".png")]
+    if figures:
+        require_extra("plot", figures[0])
     path = Path(out)
     if path.exists() and not path.is_dir():
         raise CliError(f"--out {out!r} exists and is not a directory")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING
 
-from controller.cli.errors import CliError
+from controller.cli.errors import CliError, require_extra
 
 if TYPE_CHECKING:
     from controller.bench.cluster import Cluster
@@ -33,9 +33,11 @@ def check_cluster_arguments(args: argparse.Namespace) -> None:
 
 
 def cluster_from_args(args: argparse.Namespace) -> Cluster | None:
-    """The Dask cluster of --scheduler, connected and checked (None: run here)."""
+    """The Dask cluster of --scheduler, connected and checked (None: run here); it needs
+    the ``[cluster]`` extra."""
     if not args.scheduler:
         return None
+    require_extra("cluster", "--scheduler")
     from controller.bench.cluster import Cluster, ClusterError
 
     try:

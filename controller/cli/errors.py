@@ -9,7 +9,8 @@ Exit codes of every command (``friction-hil ...``, ``python -m controller ...``,
     1  ran but faulted: a latched controller fault, a drive safe stop, a node that died
        during the run, a controller that received no FEEDBACK; for ``reproduce``, a claim
        that behaved other than documented
-    2  could not run: bad input or configuration, no bus, a node that did not start
+    2  could not run: bad input or configuration, no bus, a node that did not start, an
+       optional dependency missing (`require_extra`)
 """
 
 from __future__ import annotations
@@ -26,6 +27,17 @@ EXIT_CODES_HELP = ("exit codes: 0 ran, no fault; 1 ran but faulted (latched cont
 
 class CliError(Exception):
     """Bad command-line input: reported as one line on stderr, exit code 2."""
+
+
+def require_extra(extra: str, what: str) -> None:
+    """`what` (an option, an output file) needs the optional `extra`
+    (`controller.bench.extras`): a CliError naming the extra when it is not installed."""
+    from controller.bench.extras import MissingExtra, require
+
+    try:
+        require(extra)
+    except MissingExtra as exc:
+        raise CliError(f"{what} {exc}") from None
 
 
 def version() -> str:

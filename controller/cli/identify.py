@@ -120,7 +120,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
         return EXIT_OK
     if not args.out:
         raise CliError("--out DIR is required (or --dry-run)")
-    check_out_dir(args.out, ("identify.json",))
+    from controller.analysis.identify_report import FILES
+
+    check_out_dir(args.out, FILES)
     scaling = _scaling(file, profile)
     run = " ".join([PROG, *sys.argv[1:]]) if sys.argv[0].endswith(PROG) else \
         f"{PROG} identify (as called)"

@@ -13,12 +13,12 @@ from controller.cli.progress import add_progress_argument, progress_for
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from controller.analysis.reproduce import CASES, run_all, write_report
 
-    check_out_dir(args.out, ("report.md",))
     cases = tuple(c for c in CASES if not args.only or c.key in args.only)
     unknown = sorted(set(args.only or ()) - {c.key for c in CASES})
     if unknown:
         raise CliError(f"--only: unknown case(s) {', '.join(unknown)}; known: "
                        f"{', '.join(c.key for c in CASES)}")
+    check_out_dir(args.out, ("report.md", *(f"{c.key}.png" for c in cases)))
     start = time.perf_counter()
     outcomes = run_all(cases, args.out, args.workers,
                        progress_for(args, f"reproduce {len(cases)} cases "))

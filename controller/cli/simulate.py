@@ -31,7 +31,7 @@ def format_summary(s: RunSummary) -> str:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from controller.analysis.outputs import OUTPUT_FILES, write_outputs  # matplotlib
+    from controller.analysis.outputs import OUTPUT_FILES, write_outputs
     from controller.bench.scenario import run_scenario
 
     scenario = scenario_from_args(args)

@@ -6,12 +6,15 @@ nominal trajectory, and the drift defined."""
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
+import pytest
 
 from controller.analysis.plots import HilMarks, trace_figure
 from controller.analysis.sweep import DRIFT_DEFINITION, sweep_figure, write_sweep
 from controller.bench.closed_loop import Trace
+from controller.bench.extras import MissingExtra
 from plant_emulator.plant.params import PlantParams
 
 
@@ -86,3 +89,9 @@ def test_fault_labels_close_together_do_not_overlap() -> None:
     assert "FEEDBACK_STALE (tick 200)" in shown and "SAFE_STOP" in shown
     boxes = [t.get_window_extent(renderer) for t in texts]
     assert all(not _overlaps(a, b) for i, a in enumerate(boxes) for b in boxes[i + 1:])
+
+
+def test_a_figure_without_matplotlib_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    with pytest.raises(MissingExtra, match=r"\[plot\] extra"):
+        trace_figure(_trace())

@@ -12,7 +12,7 @@ import pytest
 from controller.bench.hil import HilConfig
 from controller.cli.nodes import main as node_main
 from controller.node import Limits
-from tests.controller.cli.test_inputs import _fails
+from tests.controller.cli.usage_error import usage_error
 
 RUN = ["run", "--interface", "virtual", "--channel", "c-cycle-args", "--ignore-config",
        "--task", "step", "--duration", "0.1", "--idle-exit", "0.1", "--c-cycle"]
@@ -51,7 +51,7 @@ def test_identify_refuses_c_cycle(capfd: pytest.CaptureFixture[str]) -> None:
 def test_hil_refuses_c_cycle_outside_its_combination(capsys: pytest.CaptureFixture[str],
                                                      tmp_path: Path, extra: list[str],
                                                      expect: str) -> None:
-    _fails(capsys, ["hil", "--task", "step", "--duration", "0.1", "--c-cycle", *extra,
+    usage_error(capsys, ["hil", "--task", "step", "--duration", "0.1", "--c-cycle", *extra,
                     "--out", str(tmp_path / "hil")], expect)
     assert not (tmp_path / "hil").exists() or not any((tmp_path / "hil").iterdir())
 

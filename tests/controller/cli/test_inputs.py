@@ -15,18 +15,9 @@ from pathlib import Path
 import pytest
 
 from controller.cli.main import main
+from tests.controller.cli.usage_error import usage_error
 
 REPO = Path(__file__).resolve().parents[3]
-
-
-def _fails(capsys: pytest.CaptureFixture[str], argv: list[str], expect: str) -> str:
-    assert main(argv) == 2
-    out = capsys.readouterr()
-    assert out.out == ""
-    lines = out.err.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in out.err, out.err
-    assert expect in lines[0], lines[0]
-    return lines[0]
 
 
 SIM = ["simulate", "--task", "ramp", "--duration", "1"]
@@ -47,7 +38,7 @@ SIM = ["simulate", "--task", "ramp", "--duration", "1"]
 def test_simulate_refuses_before_running(capsys: pytest.CaptureFixture[str], tmp_path: Path,
                                          extra: list[str], expect: str) -> None:
     out = tmp_path / "run"
-    _fails(capsys, [*SIM, *extra, "--out", str(out)], expect)
+    usage_error(capsys, [*SIM, *extra, "--out", str(out)], expect)
     assert not (out / "trace.csv").exists()
 
 
@@ -55,12 +46,12 @@ def test_out_folders_that_cannot_hold_the_results(capsys: pytest.CaptureFixture[
                                                   tmp_path: Path) -> None:
     afile = tmp_path / "afile"
     afile.write_text("keep")
-    _fails(capsys, [*SIM, "--out", str(afile / "x")], "cannot create it")
-    _fails(capsys, [*SIM, "--out", "/proc/friction-hil"], "cannot create it")
+    usage_error(capsys, [*SIM, "--out", str(afile / "x")], "cannot create it")
+    usage_error(capsys, [*SIM, "--out", "/proc/friction-hil"], "cannot create it")
     (tmp_path / "sj" / "summary.json").mkdir(parents=True)
-    _fails(capsys, [*SIM, "--out", str(tmp_path / "sj")], "summary.json there is a folder")
+    usage_error(capsys, [*SIM, "--out", str(tmp_path / "sj")], "summary.json there is a folder")
     deep = tmp_path / "nonexistent" / "deep" / "dir"
-    _fails(capsys, [*SIM, "--out", str(deep)], "does not exist")
+    usage_error(capsys, [*SIM, "--out", str(deep)], "does not exist")
     assert not (tmp_path / "nonexistent").exists()  # nothing made at the top
     assert afile.read_text() == "keep"
 
@@ -68,13 +59,13 @@ def test_out_folders_that_cannot_hold_the_results(capsys: pytest.CaptureFixture[
 def test_pe_on_broken_traces(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     repeated = tmp_path / "repeated.csv"
     repeated.write_text("t,v\n0,0\n0,0\n")
-    _fails(capsys, ["pe", str(repeated)], "strictly increasing")
+    usage_error(capsys, ["pe", str(repeated)], "strictly increasing")
     cut = tmp_path / "cut.csv"
     cut.write_text("t,v\n0,0\n0.001,0.00")
-    _fails(capsys, ["pe", str(cut)], "no line end")
+    usage_error(capsys, ["pe", str(cut)], "no line end")
     ragged = tmp_path / "ragged.csv"
     ragged.write_text("t,v\n0,0\n0.001\n")
-    _fails(capsys, ["pe", str(ragged)], "line 3 has 1 fields")
+    usage_error(capsys, ["pe", str(ragged)], "line 3 has 1 fields")
 
 
 HIL = ["hil", "--task", "ramp", "--duration", "1"]
@@ -92,7 +83,7 @@ HIL = ["hil", "--task", "ramp", "--duration", "1"]
 def test_hil_refuses_settings_that_cannot_work(capsys: pytest.CaptureFixture[str],
                                                tmp_path: Path, extra: list[str],
                                                expect: str) -> None:
-    _fails(capsys, [*HIL, *extra, "--out", str(tmp_path / "hil")], expect)
+    usage_error(capsys, [*HIL, *extra, "--out", str(tmp_path / "hil")], expect)
 
 
 def _run(*argv: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
@@ -183,7 +174,7 @@ def test_no_document_a_user_lacks_is_cited() -> None:
 
 def test_a_limit_error_is_a_sentence_not_a_dataclass(capsys: pytest.CaptureFixture[str]
                                                      ) -> None:
-    line = _fails(capsys, [*HIL, "--x-min", "1", "--x-max", "0"], "x_min 1.0 m")
+    line = usage_error(capsys, [*HIL, "--x-min", "1", "--x-max", "0"], "x_min 1.0 m")
     assert "Limits(" not in line and math.isfinite(1.0)
 
 
@@ -205,10 +196,10 @@ def test_controller_run_bad_outputs_and_limits_are_one_line(
         capfd: pytest.CaptureFixture[str], extra: list[str], expect: str) -> None:
     """Before: OSError tracebacks (--log), the summary found unwritable only after the
     run, the cia402 force-limit error citing the own profile's FORCE_CMD range."""
-    _node_fails(capfd, [*RUN, *extra], expect)
+    _nodeusage_error(capfd, [*RUN, *extra], expect)
 
 
-def _node_fails(capfd: pytest.CaptureFixture[str], argv: list[str], expect: str) -> None:
+def _nodeusage_error(capfd: pytest.CaptureFixture[str], argv: list[str], expect: str) -> None:
     """``python -m controller ARGV`` (the node's entry point) exits 2 with one line."""
     from controller.cli.nodes import main as node_main
 
@@ -225,7 +216,7 @@ def test_a_zero_encoder_increment_is_one_line(capfd: pytest.CaptureFixture[str],
     axis = tmp_path / "axis.toml"
     axis.write_text('[drive]\nprofile = "cia402"\nnode_id = 5\nencoder = "0 um"\n'
                     'rated_torque = "1 N m"\nforce_per_torque = "100 1/m"\n')
-    _node_fails(capfd, [*RUN, "--config", str(axis)],
+    _nodeusage_error(capfd, [*RUN, "--config", str(axis)],
                 "[drive] encoder = '0 um': one increment must be a length > 0")
 
 
@@ -263,5 +254,5 @@ def test_a_task_wider_than_the_window_is_refused_before_anything_runs(
     """The shipped axis file's ramp (2 cm/s for 30 s) left its +-100 mm window at 4 s;
     now a task whose travel, p.e. included, is wider than the window is one line, exit 2,
     before the bus is opened."""
-    _node_fails(capfd, ["run", "--config", "docs/axis.toml", "--interface", "virtual",
+    _nodeusage_error(capfd, ["run", "--config", "docs/axis.toml", "--interface", "virtual",
                         "--channel", "inputs-room", *extra], expect)
