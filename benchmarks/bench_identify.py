@@ -1,4 +1,4 @@
-"""Issue 17 in real time: the identification experiments through the HIL against the
+"""The identification experiments through the HIL against the
 emulated drive of each profile, at 1 kHz, beside the offline run of the same plan (the
 baseline, measured in the same run).
 
@@ -6,7 +6,7 @@ baseline, measured in the same run).
         [--modes lockstep,realtime] [--full]
 
 Prints, per profile and mode, the wall time, the ratio to real time and the errors of the
-identified parameters against the true ones (the issue's axis: m = 2.5 kg, alpha0 = 0.6 N,
+identified parameters against the true ones (the example axis: m = 2.5 kg, alpha0 = 0.6 N,
 alpha1 = 0.9 N, v0 = 3 mm/s, b = 1.2 N s/m). In real time the drive holds the last command
 on a deadline miss, so the record differs from the offline one: the errors say how much.
 --full runs the default plan (58 s) instead of the short one (31 s).
@@ -26,7 +26,7 @@ from controller.bench.identify_run import run_identification
 from controller.law.experiments import IdentifySettings, Window, plan_experiments
 from plant_emulator.plant.params import PlantParams
 
-ISSUE = PlantParams(m=2.5, alpha0=0.6, alpha1=0.9, v0=3e-3, b=1.2)
+AXIS = PlantParams(m=2.5, alpha0=0.6, alpha1=0.9, v0=3e-3, b=1.2)
 SHORT = IdentifySettings(n_speeds=6, ramp_rate=4.0, rest=0.2, presliding_periods=3)
 NAMES = ("m", "alpha0", "alpha1", "v0", "b", "sigma0")
 
@@ -35,7 +35,7 @@ def errors(r) -> str:  # type: ignore[no-untyped-def]
     st = r.stribeck
     got = {"m": r.mass, "alpha0": st and st.alpha0, "alpha1": st and st.alpha1,
            "v0": st and st.v0, "b": st and st.b, "sigma0": r.sigma0}
-    return "  ".join(f"{k} {100 * (got[k].value / getattr(ISSUE, k) - 1):+6.2f} %"
+    return "  ".join(f"{k} {100 * (got[k].value / getattr(AXIS, k) - 1):+6.2f} %"
                      if got[k] is not None else f"{k} --" for k in NAMES)
 
 
@@ -50,7 +50,7 @@ def main() -> int:
     print(f"plan: {len(plan.segments)} moves, {plan.duration:.1f} s at 1 kHz")
     for profile in a.profiles.split(","):
         t0 = time.perf_counter()
-        trace, _, info = run_identification(plan, ISSUE, profile)
+        trace, _, info = run_identification(plan, AXIS, profile)
         wall = time.perf_counter() - t0
         r = identify(trace.columns, plan, info.delay, info.encoder)
         print(f"{profile:12s} offline   wall {wall:6.1f} s ({plan.duration / wall:5.1f}x real "
@@ -59,7 +59,7 @@ def main() -> int:
             with tempfile.TemporaryDirectory() as tmp:
                 t0 = time.perf_counter()
                 try:
-                    cols, delay, enc, fault = run_identify_hil(plan, ISSUE, profile, mode,
+                    cols, delay, enc, fault = run_identify_hil(plan, AXIS, profile, mode,
                                                                Path(tmp), a.transport)
                 except IdentifyHilError as exc:
                     print(f"{profile:12s} {mode:9s} could not run: {exc}")

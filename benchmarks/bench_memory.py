@@ -1,4 +1,4 @@
-"""Memory of both nodes over a long run (issue 15 item 4): the RSS curve of the drive
+"""Memory of both nodes over a long run: the RSS curve of the drive
 emulator and of ``python -m controller run``, for each drive profile (this project's
 frames, ``friction-hil``, and CiA 402 cyclic synchronous torque, ``cia402``).
 
@@ -10,11 +10,12 @@ logs every frame), with the harness' own node options (`drive_args`, `controller
 each streaming its record to disk. Every `--every` s the script reads VmRSS of each
 process from /proc and prints it; at the end, per profile and node, the largest RSS after
 the first minute (or the first sixth of a shorter run) less the RSS at that instant,
-against the issue's budget of 10 MB. Exit 1 if a node is over the budget or ended before
-the run did (no verdict then). The profiles run one after the other. The default is a
-short run (1 min at 1 kHz); the issue's figure is ``--minutes 10``. ``--lockstep`` runs
-both nodes in lockstep instead (as fast as the machine goes, the ticks independent of its
-load); the tick count of each sample is the controller record's row count.
+against a budget of 10 MB (no leak over a long run). Exit 1 if a node is over the budget
+or ended before the run did (no verdict then). The profiles run one after the other. The
+default is a short run (1 min at 1 kHz); the budget's figure is ``--minutes 10``.
+``--lockstep`` runs both nodes in lockstep instead (as fast as the machine goes, the
+ticks independent of its load); the tick count of each sample is the controller record's
+row count.
 
 Before the fix every record row was also kept in memory: about 630 (drive) and 820
 (controller) bytes a tick, 0.5 GB an hour per node at 1 kHz. Measured here (2 cores,

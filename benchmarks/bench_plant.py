@@ -4,7 +4,7 @@
 
 Prints: closed-loop wall time with the ROS3P stepper and with Radau (rtol 1e-9), their
 ratio, the real-time factor, the stepper alone replaying the same force sequence, and the
-max position difference between the two runs. Targets (issue 2): >= 50x faster than
+max position difference between the two runs. Targets: >= 50x faster than
 Radau, >= 100x real time, within 1e-4 m.
 """
 

@@ -19,7 +19,7 @@ profiles at 1 kHz with the stall sentinels beside them.
    window) and the miss share against the platform's (step 1) share of wake-ups later
    than one period (1 ms at 1 kHz).
 
-The issue's target is loop misses at most twice the platform's on a quiet machine of this
+Target: loop misses at most twice the platform's on a quiet machine of this
 kind (2 cores, no SocketCAN: udp_multicast on loopback), at 1 kHz, both profiles.
 
 Measured 2026-12-17 on this 2-core machine (udp loopback, 1 kHz, 20 s each, ramp /

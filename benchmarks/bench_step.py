@@ -5,7 +5,7 @@
 
 All four run the same recorded closed-loop inputs (a golden vector file). The C step is
 built with the firmware Makefile (-O2) and timed twice: through ctypes (per-call overhead
-included) and in a C loop (`replay --bench`). Target (issue 4): C step < 1 us.
+included) and in a C loop (`replay --bench`). Target: C step < 1 us.
 """
 
 from __future__ import annotations

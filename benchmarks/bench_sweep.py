@@ -11,7 +11,7 @@ core); "all cores" runs chunks of N on `--workers` processes. The arithmetic lim
 flops per ROS3P step (counted from ros3p.h) times the internal steps per period measured
 here, at the flop rate of a one-thread numpy DGEMM on this machine (its peak: vector
 FMA), so "x % of the limit" says how much of the core the batch turns into plant
-arithmetic. Issue 11's target: batched at N = 1024 >= 30x one by one per core.
+arithmetic. Target: batched at N = 1024 >= 30x one by one per core.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 17: a Monte-Carlo study of the identification errors over drawn true axes, with
+"""A Monte-Carlo study of the identification errors over drawn true axes, with
 the same experiment code offline through the wire model of each profile.
 
     python benchmarks/identify_montecarlo.py [--samples 40] [--seed 1] [--workers 2]
@@ -9,9 +9,10 @@ Draws (one numpy Generator seeded by --seed, all samples up front): m lognormal(
 (median 2 mm/s, 0.4), b uniform(0.2, 5) N s/m, sigma0 lognormal(median 1e5 N/m, 0.4),
 sigma1 = sqrt(sigma0). Force limit 8 N, the default window. Prints the percentiles of
 the relative error of each parameter (p50, p95, max of |error|), how many samples missed
-the issue's tolerance, and the `friction-hil identify` command that reproduces the worst
-sample of each parameter. (Samples run one by one in a process pool: the experiments are
-a Python controller per axis, not a batched law.)
+the tolerance (m, alpha0, b 5 %; alpha1, v0 10 %; sigma0 30 %), and the `friction-hil
+identify` command that reproduces the worst sample of each parameter. (Samples run one by
+one in a process pool: the experiments are a Python controller per axis, not a batched
+law.)
 """
 
 from __future__ import annotations

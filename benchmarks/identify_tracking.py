@@ -1,4 +1,4 @@
-"""Issue 17: the loop designed from the identified parameters against the thesis' design,
+"""The loop designed from the identified parameters against the thesis' design,
 on the thesis' tasks (adaptive compensator with the thesis' p.e.: ramp and sine 1 cm at
 2 Hz, step 2 cm at 5 Hz; 50 s, 1 kHz, offline), second-half max and rms error to the
 nominal trajectory:
@@ -26,7 +26,7 @@ from controller.runtime.overrides import apply_overrides
 from plant_emulator.plant.params import PlantParams
 
 TASKS = (("ramp", Tone(0.01, 2.0)), ("sine", Tone(0.01, 2.0)), ("step", Tone(0.02, 5.0)))
-ISSUE = ["plant.m=2.5", "plant.alpha0=0.6", "plant.alpha1=0.9", "plant.v0=3e-3", "plant.b=1.2"]
+AXIS = ["plant.m=2.5", "plant.alpha0=0.6", "plant.alpha1=0.9", "plant.v0=3e-3", "plant.b=1.2"]
 
 
 def main() -> int:
@@ -34,7 +34,7 @@ def main() -> int:
     ap.add_argument("--set", dest="items", action="append", default=None)
     ap.add_argument("--duration", type=float, default=50.0)
     a = ap.parse_args()
-    axis = apply_overrides({"plant": PlantParams()}, a.items or ISSUE)["plant"]
+    axis = apply_overrides({"plant": PlantParams()}, a.items or AXIS)["plant"]
     plan = plan_experiments(Window(force_limit=8.0))
     trace, _, info = run_identification(plan, axis, "cia402")
     r = identify(trace.columns, plan, info.delay, info.encoder)

@@ -1,5 +1,5 @@
 """A datagram that is no CAN frame, sent to python-can's udp_multicast group: what a noisy
-or foreign sender puts on the udp bus (the probe of issue 15 item 3: a "frame" of DLC 10,
+or foreign sender puts on the udp bus (the hardening probe's case: a "frame" of DLC 10,
 which python-can's decoder refuses, so ``bus.recv`` raises CanOperationError)."""
 
 from __future__ import annotations

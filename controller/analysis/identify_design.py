@@ -1,4 +1,4 @@
-"""The loop designed for an identified axis (issue 17): PID gains, the compensator's
+"""The loop designed for an identified axis: PID gains, the compensator's
 initial estimates, adaptation gains and p.e., from an `Identification`.
 
 - PID (eq. 2.17, feed-forward m xd'' with controller.mass = m): the thesis' gains place

@@ -1,4 +1,4 @@
-"""What `identify` writes (issue 17): identify.md (a person reads it), identify.json
+"""What `identify` writes: identify.md (a person reads it), identify.json
 (strict JSON, every value with its unit and interval), identify.toml (the axis file's
 [plant] and [controller.params], units and the run in comments), friction_table.csv (the
 drive-native velocity-to-force table), record.csv (the raw data) and the pictures."""

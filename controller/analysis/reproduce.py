@@ -5,10 +5,10 @@ figure they come from, so the report stands without the thesis at hand).
 
 Each `Case` is one simulation of the thesis (chapters 2, 3, 5) with the claims its text
 makes, each claim a bound on one measured figure. "About X" / "~X" in the thesis is read
-as "of the order of X": within [X/2, 2X]; where the issue fixes a band (6.5 +/- 1 cm) that
-band is used. A claim that this model does not reproduce carries `reproduces=False` and
-the reason with numbers; the tests expect it to fail (strict xfail), so a change that
-makes it reproduce is noticed too.
+as "of the order of X": within [X/2, 2X]; where a tighter band is set (the step's
+hunting, 6.5 +/- 1 cm) that band is used. A claim that this model does not reproduce
+carries `reproduces=False` and the reason with numbers; the tests expect it to fail
+(strict xfail), so a change that makes it reproduce is noticed too.
 """
 
 from __future__ import annotations

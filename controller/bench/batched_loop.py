@@ -1,4 +1,4 @@
-"""The batched closed loop: N scenarios stepped together, tick by tick (issue 11).
+"""The batched closed loop: N scenarios stepped together, tick by tick.
 
 Timing model and order per tick as `controller.bench.closed_loop.run_closed_loop`: at
 tick k (t = k dt) every plant is sampled, every controller computes u_k from it and its

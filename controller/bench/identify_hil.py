@@ -1,4 +1,4 @@
-"""The identification experiments through the HIL (issue 17): ``python -m controller
+"""The identification experiments through the HIL: ``python -m controller
 identify`` (the experiments as the node's law) against the emulated drive of either
 profile, by the harness of `controller.bench.hil` (`run_hil`), in lockstep or real time.
 """

@@ -1,4 +1,4 @@
-"""``friction-hil identify``: commission an axis (issue 17) against the plant library:
+"""``friction-hil identify``: commission an axis against the plant library:
 the identification experiments (`controller.law.experiments`) offline through the wire
 model of a drive profile, or through the HIL against the emulated drive; then the fit
 (eq. 2.4), the loop designed for the axis, and the report.

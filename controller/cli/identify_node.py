@@ -1,4 +1,4 @@
-"""``python -m controller identify``: commission an axis on its drive (issue 17): the
+"""``python -m controller identify``: commission an axis on its drive: the
 identification experiments as the controller node's law (`controller.law.experiments`),
 with everything ``run`` has (``--config axis.toml``, both drive profiles, the limits and
 faults latching exactly as in ``run``), then, with ``--out DIR``, the fit, the designed

@@ -1,5 +1,5 @@
 /*
- * The float control laws over N scenarios at once (issue 11): one call per control tick
+ * The float control laws over N scenarios at once: one call per control tick
  * computes, for every scenario, its reference (task 1 ramp, 2 sine, 3 step, plus its p.e.
  * tones, chapter 3.3 / 5) and its controller's step: PID with feed-forward (eq. 2.17),
  * the fixed static compensator (eq. 2.18), the adaptive compensator (eq. 3.10, forward

@@ -1,4 +1,4 @@
-"""Identification experiments as one fixed-step Controller (issue 17): what commissioning
+"""Identification experiments as one fixed-step Controller: what commissioning
 an axis runs through the drive seam, exactly like a control law.
 
 The plan (`plan_experiments`) is a list of segments with fixed tick ranges, each ending at

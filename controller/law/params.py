@@ -11,7 +11,7 @@ class ControllerParams:
     """Every knob of the compensators; each controller uses the subset it needs.
 
     PID gains (eq. 2.17): kp, kd, ki; mass [kg] multiplies the acceleration feed-forward
-    (the thesis' unit mass: 1; an identified axis: its mass, issue 17). Nominal friction
+    (the thesis' unit mass: 1; an identified axis: its mass). Nominal friction
     knowledge (eq. 2.18): b_hat, alpha0_hat, alpha1_hat, with the Stribeck velocity v0
     and saturation width vc.
     detune scales b_hat, alpha0_hat, alpha1_hat by (1 + detune) (chapter 2.3.2: -0.1, +0.5).

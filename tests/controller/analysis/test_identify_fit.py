@@ -1,5 +1,5 @@
-"""Issue 17: the experiments offline against the plant library, through the wire model of
-each drive profile, recover the true parameters. Tolerances are the issue's: m, alpha0, b
+"""The experiments offline against the plant library, through the wire model of
+each drive profile, recover the true parameters. Tolerances: m, alpha0, b
 within 5 %; alpha1, v0 within 10 %; sigma0 within 30 %. About 2 s per run, 8 s in all."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from controller.bench.identify_run import run_identification
 from controller.law.experiments import Window, plan_experiments
 from plant_emulator.plant.params import PlantParams
 
-ISSUE = PlantParams(m=2.5, alpha0=0.6, alpha1=0.9, v0=3e-3, b=1.2)
+AXIS = PlantParams(m=2.5, alpha0=0.6, alpha1=0.9, v0=3e-3, b=1.2)
 CARRIAGE = PlantParams(m=7.0, alpha0=2.0, alpha1=1.2, v0=2e-3, b=5.0, sigma0=3e5,
                        sigma1=600.0)
 TOLERANCE = {"m": 0.05, "alpha0": 0.05, "b": 0.05, "alpha1": 0.10, "v0": 0.10,
@@ -25,7 +25,7 @@ def rel(est: float, true: float) -> float:
 
 
 @pytest.mark.parametrize("profile", ["cia402", "friction-hil"])
-@pytest.mark.parametrize("plant", [ISSUE, CARRIAGE], ids=["issue", "carriage"])
+@pytest.mark.parametrize("plant", [AXIS, CARRIAGE], ids=["axis", "carriage"])
 def test_recovers_the_true_parameters(plant: PlantParams, profile: str) -> None:
     plan = plan_experiments(Window(force_limit=8.0))
     trace, _, info = run_identification(plan, plant, profile)
@@ -50,7 +50,7 @@ def test_recovers_the_true_parameters(plant: PlantParams, profile: str) -> None:
 
 
 def test_lorentz_plant_picks_the_lorentz_shape() -> None:
-    plant = ISSUE.with_(stribeck="lorentz")
+    plant = AXIS.with_(stribeck="lorentz")
     plan = plan_experiments(Window(force_limit=8.0))
     trace, _, info = run_identification(plan, plant, "cia402")
     r = identify(trace.columns, plan, info.delay, info.encoder)
@@ -63,16 +63,16 @@ def test_coarse_encoder_skips_sigma0_and_says_so() -> None:
 
     plan = plan_experiments(Window(force_limit=8.0))
     coarse = AxisScaling(increments_per_m=100_000)  # 10 um
-    trace, _, info = run_identification(plan, ISSUE, "cia402", scaling=coarse)
+    trace, _, info = run_identification(plan, AXIS, "cia402", scaling=coarse)
     r = identify(trace.columns, plan, info.delay, info.encoder)
     assert r.sigma0 is None
     assert any("encoder (10 um" in p and "sigma0 not identified" in p for p in r.problems)
-    assert rel(r.mass.value, ISSUE.m) < 0.05  # the rest still identified
+    assert rel(r.mass.value, AXIS.m) < 0.05  # the rest still identified
 
 
 def test_force_limit_below_breakaway_names_what_was_reached() -> None:
     plan = plan_experiments(Window(force_limit=1.2))  # breakaway 1.5 N
-    trace, _, info = run_identification(plan, ISSUE, "cia402")
+    trace, _, info = run_identification(plan, AXIS, "cia402")
     r = identify(trace.columns, plan, info.delay, info.encoder)
     assert r.breakaway == {} and r.mass is None and r.sigma0 is None
     msg = [p for p in r.problems if p.startswith("no breakaway in the + direction")]

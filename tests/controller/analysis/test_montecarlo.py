@@ -126,7 +126,7 @@ def test_a_diverged_sample_is_a_failed_row_not_a_failed_study() -> None:
 
 
 def test_distributions_axis_offset_does_not_cover_the_label() -> None:
-    """Issue 16: a tight spread's offset text (1e-5+5.3526) sat on the `[cm]` label."""
+    """A tight spread's offset text (1e-5+5.3526) sat on the `[cm]` label."""
     from controller.analysis.montecarlo import distribution_figure
 
     base = Scenario("step", "pid", 0.5)

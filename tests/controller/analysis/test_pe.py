@@ -133,7 +133,7 @@ def test_section_4_6_report_baseline_is_infeasible() -> None:
     assert r.ratio_needed > 1e3 * r.best_ratio
     assert r.eps0_required_bounded_only > 10 * r.eps0_max_possible
     assert r.eps0_max_possible == pytest.approx(max_pe_level(0.146))
-    # issue 16: INFEASIBLE said nothing; each failing condition is named with its numbers
+    # INFEASIBLE alone says nothing: each failing condition is named with its numbers
     why = why_infeasible(r, 1e-3)
     assert why[0].startswith("condition (i) fails") and f"{r.ratio_needed:.4g}" in why[0]
     assert "No p.e. changes this" in why[0]

@@ -77,7 +77,7 @@ def _overlaps(a, b) -> bool:  # type: ignore[no-untyped-def]
 
 
 def test_fault_labels_close_together_do_not_overlap() -> None:
-    """Issue 16: both nodes' faults a tick apart printed on top of each other."""
+    """Both nodes' faults a tick apart printed on top of each other."""
     marks = HilMarks(faults=((200, "controller FEEDBACK_STALE"),
                              (203, "drive SAFE_STOP command timeout")))
     fig = trace_figure(_trace(), hil=marks)

@@ -57,7 +57,7 @@ def test_the_batch_takes_every_float_controller() -> None:
 
 
 def test_every_trace_is_its_one_by_one_run_bit_for_bit(pairs: list) -> None:
-    """The bound of the issue is 1e-9 m in x; the batch gives the same bits, every
+    """The bound asked for is 1e-9 m in x; the batch gives the same bits, every
     column (x, v, z, u, F, references, estimates, observer state)."""
     worst: dict[tuple[str, str], float] = {}
     for s, (_, batched), (alone, _) in pairs:

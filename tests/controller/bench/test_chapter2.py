@@ -3,9 +3,9 @@ detuned static-friction compensators of section 2.3.2.
 
 Thresholds are the thesis' statements, not our measurements: "errors of at least five
 centimetres" (fig. 2-7), "error on the order of the task, five centimetres" (fig. 2-8),
-"amplitude of about six and a half centimetres" (fig. 2-9, read as 6.5 +/- 1 cm per the
-issue), -10 %: "stick slip limit cycles ... eliminated in the ramp and the step", +50 %:
-"tracking error levels are about twenty centimetres for all three tasks".
+"amplitude of about six and a half centimetres" (fig. 2-9, read as 6.5 +/- 1 cm), -10 %:
+"stick slip limit cycles ... eliminated in the ramp and the step", +50 %: "tracking error
+levels are about twenty centimetres for all three tasks".
 """
 
 from __future__ import annotations

@@ -40,7 +40,7 @@ def test_a_checkpointed_blf_reads_back_without_the_writer_stopping(tmp_path: Pat
         assert len(list(reader)) == 500
 
 
-# ------------------------------------------------------------------ disk full (issue 15)
+# ------------------------------------------------------------------------------ disk full
 
 
 def test_a_full_disk_names_enospc_and_the_blf_reads_back_to_its_checkpoint(

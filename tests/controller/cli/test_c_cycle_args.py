@@ -52,7 +52,7 @@ def test_hil_refuses_c_cycle_outside_its_combination(capsys: pytest.CaptureFixtu
                                                      tmp_path: Path, extra: list[str],
                                                      expect: str) -> None:
     usage_error(capsys, ["hil", "--task", "step", "--duration", "0.1", "--c-cycle", *extra,
-                    "--out", str(tmp_path / "hil")], expect)
+                          "--out", str(tmp_path / "hil")], expect)
     assert not (tmp_path / "hil").exists() or not any((tmp_path / "hil").iterdir())
 
 

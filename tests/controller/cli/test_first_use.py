@@ -1,4 +1,4 @@
-"""First-time-user findings of issue 16 (item 11): a negative p.e. amplitude, the
+"""What a first-time user meets: a negative p.e. amplitude, the
 node's own program name in its errors, axis-file values named with their file, every
 unit of a dimension, the README's variant list."""
 

@@ -1,4 +1,4 @@
-"""`friction-hil hil` that cannot start (issue 16): an earlier run's results stay."""
+"""`friction-hil hil` that cannot start: an earlier run's results stay."""
 
 from __future__ import annotations
 

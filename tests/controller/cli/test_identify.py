@@ -1,4 +1,4 @@
-"""friction-hil identify offline (issue 17): the report, the dry run and every refusal.
+"""friction-hil identify offline: the report, the dry run and every refusal.
 Five short offline identifications (~33 s simulated each): ~20 s of CPU, 70 s under load."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import pytest
 from controller.cli.axis_config import load_axis_config
 from controller.cli.main import main
 
-ISSUE = ["--set", "plant.m=2.5", "--set", "plant.alpha0=0.6", "--set", "plant.alpha1=0.9",
+AXIS = ["--set", "plant.m=2.5", "--set", "plant.alpha0=0.6", "--set", "plant.alpha1=0.9",
          "--set", "plant.v0=3e-3", "--set", "plant.b=1.2"]
 SHORT = ["--set", "identify.n_speeds=8", "--set", "identify.ramp_rate=4", "--set",
          "identify.rest=0.2"]
@@ -27,7 +27,7 @@ def one_error_line(err: str) -> str:
 
 def test_dry_run_prints_the_plan_and_moves_nothing(capsys: pytest.CaptureFixture[str]
                                                    ) -> None:
-    assert main(["identify", "--dry-run", *ISSUE]) == 0
+    assert main(["identify", "--dry-run", *AXIS]) == 0
     out = capsys.readouterr().out
     assert "stribeck" in out and "presliding" in out and "extent" in out
     assert out.rstrip().endswith("the plan fits the window (nothing moved: --dry-run)")
@@ -44,7 +44,7 @@ def test_dry_run_refuses_a_window_too_small(capsys: pytest.CaptureFixture[str]) 
 def test_offline_identify_writes_the_report(tmp_path: Path,
                                             capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "ident"
-    assert main(["identify", "--drive", "cia402", *ISSUE, *SHORT, "--out", str(out)]) == 0
+    assert main(["identify", "--drive", "cia402", *AXIS, *SHORT, "--out", str(out)]) == 0
     doc = json.loads((out / "identify.json").read_text(),
                      parse_constant=lambda c: pytest.fail(f"non-strict JSON {c}"))
     par = doc["parameters"]
@@ -76,7 +76,7 @@ def test_force_limit_below_breakaway_is_a_partial_result(tmp_path: Path,
                                                          capsys: pytest.CaptureFixture[str]
                                                          ) -> None:
     out = tmp_path / "weak"
-    assert main(["identify", *ISSUE, *SHORT, "--force-limit", "1.2", "--out", str(out)]) == 1
+    assert main(["identify", *AXIS, *SHORT, "--force-limit", "1.2", "--out", str(out)]) == 1
     err = capsys.readouterr().err
     assert "Traceback" not in err
     assert ("no breakaway in the + direction: the force ramp reached 1.14 N (95 % of the "
@@ -100,7 +100,7 @@ def test_coarse_encoder_skips_sigma0(tmp_path: Path, capsys: pytest.CaptureFixtu
     axis.write_text('[drive]\nprofile = "cia402"\nencoder = "10 um"\n'
                     'rated_torque = "100 mN m"\nforce_per_torque = "100 N/(N m)"\n')
     out = tmp_path / "coarse"
-    assert main(["identify", "--config", str(axis), *ISSUE, *SHORT, "--out", str(out)]) == 0
+    assert main(["identify", "--config", str(axis), *AXIS, *SHORT, "--out", str(out)]) == 0
     err = capsys.readouterr().err
     assert "the encoder (10 um an increment)" in err and "sigma0 not identified" in err
     doc = json.loads((out / "identify.json").read_text())

@@ -178,9 +178,9 @@ def test_a_limit_error_is_a_sentence_not_a_dataclass(capsys: pytest.CaptureFixtu
     assert "Limits(" not in line and math.isfinite(1.0)
 
 
-# ------------------------------------------------------------ issue 15 item 7
+# ------------------------------------------------ the node processes: outputs and limits
 
-RUN = ["run", "--interface", "virtual", "--channel", "inputs-issue15", "--ignore-config",
+RUN = ["run", "--interface", "virtual", "--channel", "inputs-node", "--ignore-config",
        "--task", "ramp", "--duration", "10", "--idle-exit", "0.2"]
 
 
@@ -196,10 +196,10 @@ def test_controller_run_bad_outputs_and_limits_are_one_line(
         capfd: pytest.CaptureFixture[str], extra: list[str], expect: str) -> None:
     """Before: OSError tracebacks (--log), the summary found unwritable only after the
     run, the cia402 force-limit error citing the own profile's FORCE_CMD range."""
-    _nodeusage_error(capfd, [*RUN, *extra], expect)
+    _node_fails(capfd, [*RUN, *extra], expect)
 
 
-def _nodeusage_error(capfd: pytest.CaptureFixture[str], argv: list[str], expect: str) -> None:
+def _node_fails(capfd: pytest.CaptureFixture[str], argv: list[str], expect: str) -> None:
     """``python -m controller ARGV`` (the node's entry point) exits 2 with one line."""
     from controller.cli.nodes import main as node_main
 
@@ -216,7 +216,7 @@ def test_a_zero_encoder_increment_is_one_line(capfd: pytest.CaptureFixture[str],
     axis = tmp_path / "axis.toml"
     axis.write_text('[drive]\nprofile = "cia402"\nnode_id = 5\nencoder = "0 um"\n'
                     'rated_torque = "1 N m"\nforce_per_torque = "100 1/m"\n')
-    _nodeusage_error(capfd, [*RUN, "--config", str(axis)],
+    _node_fails(capfd, [*RUN, "--config", str(axis)],
                 "[drive] encoder = '0 um': one increment must be a length > 0")
 
 
@@ -226,7 +226,7 @@ def test_the_drive_emulator_bad_outputs_are_one_line(
     from plant_emulator.__main__ import main as drive_main
 
     assert drive_main(["--drive", "cia402", "--node-id", "5", "--interface", "virtual",
-                       "--channel", "inputs-issue15-drive", "--idle-exit", "0.2", option,
+                       "--channel", "inputs-drive", "--idle-exit", "0.2", option,
                        "/sys/friction-hil.out"]) == 2
     err = capfd.readouterr().err
     lines = [ln for ln in err.strip().splitlines() if "error" in ln]
@@ -254,5 +254,5 @@ def test_a_task_wider_than_the_window_is_refused_before_anything_runs(
     """The shipped axis file's ramp (2 cm/s for 30 s) left its +-100 mm window at 4 s;
     now a task whose travel, p.e. included, is wider than the window is one line, exit 2,
     before the bus is opened."""
-    _nodeusage_error(capfd, ["run", "--config", "docs/axis.toml", "--interface", "virtual",
+    _node_fails(capfd, ["run", "--config", "docs/axis.toml", "--interface", "virtual",
                         "--channel", "inputs-room", *extra], expect)

@@ -1,5 +1,6 @@
 """The ``friction-hil`` entry point (controller.cli.main): ``--help`` lists every
-subcommand without importing any of them (issue 16: every command took ~3 s to start)."""
+subcommand without importing any of them (with every module imported, every command took
+~3 s to start)."""
 
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ import sys
 
 
 def test_the_node_keeps_canopens_info_lines_out() -> None:
-    """Issue 16: `python -m controller run --drive cia402` printed 53 INFO lines of the
+    """`python -m controller run --drive cia402` printed 53 INFO lines of the
     canopen library (`canopen.pdo.base INFO Adding Controlword ...`) for a clean run."""
     code = ("import logging\nfrom controller.cli import nodes\ntry:\n"
             "    nodes.main(['run', '--help'])\nexcept SystemExit:\n    pass\n"

@@ -33,7 +33,7 @@ def test_sweep_writes_table_and_heatmap(tmp_path: Path) -> None:
 def test_sweep_refuses_the_flags_its_grid_would_ignore(
         tmp_path: Path, capsys: pytest.CaptureFixture[str], flags: list[str], named: str
 ) -> None:
-    """Issue 16: `--controller pid` ran the adaptive compensator, `--pe 0.02@5` was
+    """`--controller pid` ran the adaptive compensator, `--pe 0.02@5` was
     dropped while sweep.csv said pe_hz 2.0; now each is one line, exit 2, nothing run."""
     out = tmp_path / "sw"
     assert main(["sweep", "--task", "sine", "--duration", "1", "--gamma", "1",
@@ -70,7 +70,7 @@ def test_pe_design_is_reported_infeasible(capsys: pytest.CaptureFixture[str]) ->
     r = json.loads(capsys.readouterr().out)["section_4_6"]
     assert r["feasible"] is False
     assert r["eps0_required_bounded_only"] > r["eps0_max_possible"]
-    # issue 16: say which conditions fail and what would satisfy them
+    # say which conditions fail and what would satisfy them
     assert [w.split(" fails")[0] for w in r["why_infeasible"][:3]] == [
         "condition (i)", "condition (ii)", "step 1"]
 

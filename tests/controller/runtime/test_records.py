@@ -142,7 +142,7 @@ def test_record_stream_writes_at_least_every_second_and_completes_on_close(
 
 @pytest.mark.parametrize("mask", [0o022, 0o027])
 def test_files_get_the_mode_open_would_give_them(tmp_path: Path, mask: int) -> None:
-    """Issue 16: summary.json, trace.csv, timing.csv were 0600 (mkstemp's mode), every
+    """summary.json, trace.csv, timing.csv were 0600 (mkstemp's mode), every
     other output 0644; now 0666 less the umask, as open() makes them."""
     old = os.umask(mask)
     try:
