@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize, stats
 
-from controller.law.experiments import Plan, Segment
+from controller.law.experiments import Plan
 
 SHAPES = ("gauss", "lorentz")
 #: The fewest encoder increments of pre-sliding amplitude the sigma0 fit accepts.
@@ -411,8 +411,3 @@ def identify(cols: dict[str, np.ndarray], plan: Plan, delay: int, encoder: float
             vc = Estimate(k.value * scale, k.low * scale, k.high * scale, "m/s")
     return Identification(brk, points, fits, shape, by_dir, mass, mass_rms, tones, sigma0,
                           sigma1, vc, problems)
-
-
-def segment_slices(plan: Plan, kind: str) -> list[tuple[Segment, slice]]:
-    """The segments of one kind with their tick slices (for plots)."""
-    return [(s, slice(s.start, s.end)) for s in plan.segments if s.kind == kind]

@@ -5,7 +5,6 @@ drive-native velocity-to-force table), record.csv (the raw data) and the picture
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict
 from pathlib import Path
 
@@ -267,7 +266,3 @@ def _plots(out: Path, plan: Plan, r: Identification, cols: dict[str, np.ndarray]
     paths["residuals.png"] = save_figure(fig, out / "residuals.png",
                                          "Residual over time (|v| > 3 v0; inertia included)")
     return paths
-
-
-def finite_or_none(value: float) -> float | None:
-    return value if math.isfinite(value) else None

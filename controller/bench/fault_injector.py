@@ -132,13 +132,6 @@ class Injector:
                                   is_extended_id=False))
         self.sent.append(Sent(now_ns(), frame.arbitration_id, bytes(frame.data), kind))
 
-    def flood(self, n: int, rate_hz: float, start: int = 0) -> None:
-        """`n` foreign frames, paced at `rate_hz` (an absolute schedule)."""
-        sched = Schedule.starting_now(rate_hz)
-        for i in range(n):
-            wait_until(sched.due(i), 0, time.sleep)
-            self.send(unknown_id_frame(start + i), "flood")
-
     def write(self, path: Path) -> None:
         write_csv(path, SENT_COLUMNS, ((s.t_ns, s.arbitration_id, s.data.hex(), s.kind)
                                        for s in self.sent))

@@ -110,8 +110,7 @@ FORMATS: dict[str, QFormat] = {
     "F": QFormat(15, 16),            # force command, F_hat, force limit (= FORCE_CMD)
 }
 
-FX, FPHASE, FUNIT, FDT, FACC, FUSE = (FORMATS[k] for k in ("X", "PHASE", "UNIT", "DT", "ACC",
-                                                             "USE"))
+FX, FUNIT, FDT, FACC, FUSE = (FORMATS[k] for k in ("X", "UNIT", "DT", "ACC", "USE"))
 FGAIN, FPB, FS, FINV, FR, FDTG, FDTGS, FWIDE, FF = (
     FORMATS[k] for k in ("GAIN", "PB", "S", "INV", "R", "DTG", "DTGS", "WIDE", "F"))
 

@@ -29,8 +29,6 @@ from dataclasses import dataclass, field, fields
 
 from controller.law.base import RefSample
 
-KINDS = ("rest", "ramp", "pulse", "stribeck", "mass", "presliding")
-
 
 @dataclass(frozen=True)
 class Window:

@@ -243,8 +243,8 @@ class RecordStream:
     A write that fails (ENOSPC: the disk full, EIO, ...) never raises into the node: the
     file is cut back to the last complete row, `error` names the errno and the file (the
     node puts it in its summary and exits 1), `on_error` is called once with it, and
-    later rows are counted in `rows_dropped`; `close` still gives the record its name, so
-    what was written reads back. (Unbuffered writes: no buffer left to fail again.)
+    later rows are dropped; `close` still gives the record its name, so what was written
+    reads back. (Unbuffered writes: no buffer left to fail again.)
     """
 
     def __init__(self, path: str | os.PathLike[str], columns: Sequence[str],
@@ -259,34 +259,28 @@ class RecordStream:
         self.clock = clock or time.monotonic
         self.on_error = on_error
         self.error: str | None = None
-        self.rows_dropped = 0
         self.path.unlink(missing_ok=True)
         self._fh = open(self.part, "wb", buffering=0)  # noqa: SIM115 (closed by `close`)
         self._good = 0  # bytes on disk, up to the end of the last complete row
-        self._kept = 0  # rows of a failed write that reached the file whole
         self._queued: list[Sequence[object]] = []
         self._text: list[str] = []
         self._last = self.clock()
-        self.rows_written = 0
         self.closed = False
         if not self._write(csv_text(self.columns, ())):
             self._fh.close()
             raise OSError(self.error)
 
     def add(self, row: Sequence[object]) -> None:
-        if self.error is not None:
-            self.rows_dropped += 1
-            return
-        self._queued.append(row)
+        if self.error is None:
+            self._queued.append(row)
 
     def _write(self, text: str) -> bool:
         """All of `text` to the file, or (on an OSError) the file cut back to its last
-        complete row (those of `text` that reached the disk before it filled are kept,
-        counted in `_kept`), the error recorded; False then."""
+        complete row (those of `text` that reached the disk before it filled are kept), the
+        error recorded; False then."""
         data = text.encode()
         view = memoryview(data)
         done = 0
-        self._kept = 0
         try:
             while done < len(data):
                 done += self._fh.write(view[done:]) or 0
@@ -294,7 +288,6 @@ class RecordStream:
             name = errno.errorcode.get(exc.errno or 0, f"errno {exc.errno}")
             self.error = f"{name} ({exc.strerror or exc}) writing {self.part}"
             whole = data.rfind(b"\n", 0, done) + 1  # the rows that reached the file whole
-            self._kept = data.count(b"\n", 0, whole)
             self._good += whole
             try:
                 self._fh.truncate(self._good)
@@ -319,7 +312,6 @@ class RecordStream:
     def flush(self) -> None:
         """Format everything queued and write it to the file now."""
         if self.error is not None:
-            self.rows_dropped += len(self._queued) + len(self._text)
             self._queued, self._text = [], []
             return
         if self._queued:
@@ -327,11 +319,7 @@ class RecordStream:
                               for row in self._queued)
             self._queued = []
         if self._text:
-            if self._write("".join(self._text)):
-                self.rows_written += len(self._text)
-            else:
-                self.rows_written += self._kept
-                self.rows_dropped += len(self._text) - self._kept
+            self._write("".join(self._text))
             self._text = []
         self._last = self.clock()
 
