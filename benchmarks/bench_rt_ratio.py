@@ -169,11 +169,8 @@ def profile_lines(name: str, m: HilSummary, platform: Platform) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_scenario_arguments(ap)
-    ap.set_defaults(task="ramp", controller="static", duration=20.0)
-    for action in ap._actions:
-        if action.dest in ("task", "duration"):
-            action.required = False
+    add_scenario_arguments(ap, duration=20.0, task="ramp")
+    ap.set_defaults(controller="static")
     ap.add_argument("--transport", default="auto", choices=("auto", "socketcan",
                                                             "udp-loopback"))
     ap.add_argument("--drive", default="both", choices=("both", "friction-hil", "cia402"))

@@ -23,10 +23,11 @@ from controller.runtime.overrides import OverrideError, apply_overrides, assigne
 
 
 def add_control_arguments(p: argparse.ArgumentParser, set_scopes: str = "controller",
-                          duration: float | None = None) -> None:
-    """Options that define a control law (`ControlSpec`) and its duration (required,
-    unless a default `duration` is given)."""
-    p.add_argument("--task", required=True, choices=list(TASKS), help="baseline task")
+                          duration: float | None = None, task: str | None = None) -> None:
+    """Options that define a control law (`ControlSpec`) and its duration (--task and
+    --duration required, unless a default `task` / `duration` is given)."""
+    p.add_argument("--task", required=task is None, default=task, choices=list(TASKS),
+                   help="baseline task" + (f" (default {task})" if task is not None else ""))
     p.add_argument("--controller", default="pid", choices=list(CONTROLLERS),
                    help="compensator (default: pid)")
     p.add_argument("--duration", type=float, required=duration is None, default=duration,

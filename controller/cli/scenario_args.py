@@ -12,11 +12,11 @@ from controller.law.params import ControllerParams
 from plant_emulator.plant.params import VARIANTS, variant
 
 
-def add_scenario_arguments(p: argparse.ArgumentParser, duration: float | None = None
-                           ) -> None:
-    """Options that define a `Scenario` (shared by run-type subcommands); `duration`: a
-    default for --duration (else it is required)."""
-    add_control_arguments(p, set_scopes="plant|controller", duration=duration)
+def add_scenario_arguments(p: argparse.ArgumentParser, duration: float | None = None,
+                           task: str | None = None) -> None:
+    """Options that define a `Scenario` (shared by run-type subcommands); `duration`,
+    `task`: defaults for --duration and --task (else they are required)."""
+    add_control_arguments(p, set_scopes="plant|controller", duration=duration, task=task)
     p.add_argument("--variant", default="nominal", choices=list(VARIANTS),
                    help="plant robustness variant (chapter 5.3), applied before --set")
 
