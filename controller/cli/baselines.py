@@ -7,6 +7,7 @@ import argparse
 import sys
 
 from controller.analysis.baselines import run_baselines
+from controller.cli.errors import EXIT_USAGE, CliError, require_extra
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -19,6 +20,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not args.rate > 0:
         parser.error(f"--rate must be > 0, got {args.rate!r}")
+    try:
+        require_extra("plot", "trace.png")
+    except CliError as exc:
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     run_baselines(args.out, args.rate)
     return 0
 
