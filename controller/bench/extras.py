@@ -8,7 +8,7 @@ and one that does says in one line which extra to install.
 
 from __future__ import annotations
 
-import importlib
+import importlib.util
 
 DISTRIBUTION = "friction-hil"
 #: Extra -> the module it brings (as pyproject.toml's [project.optional-dependencies]).
@@ -25,9 +25,13 @@ class MissingExtra(ImportError):
 
 
 def require(extra: str) -> None:
-    """Import the module of `extra` (a key of EXTRAS); raise MissingExtra if it cannot."""
+    """Raise MissingExtra unless the module of `extra` (a key of EXTRAS) is installed. It
+    is looked up, not imported: a check before a run loads nothing (the node processes
+    stay as light as ``run``)."""
     module = EXTRAS[extra]
     try:
-        importlib.import_module(module)
-    except ImportError:
-        raise MissingExtra(extra, module) from None
+        found = importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):  # a parent missing, a module without a spec
+        found = False
+    if not found:
+        raise MissingExtra(extra, module)

@@ -85,7 +85,7 @@ def cmd_identify_node(args: argparse.Namespace) -> int:
     if args.out is not None:
         from controller.cli.args import check_out_dir
 
-        check_out_dir(str(args.out), ("identify.json",))
+        check_out_dir(str(args.out), ("identify.json", "stribeck.png"))  # and its figures
         if args.log is None:
             args.log = args.out / "controller.csv"
     seen: dict[str, Any] = {}
