@@ -149,7 +149,7 @@ def main() -> None:
         try:
             require("cluster")
         except MissingExtra as exc:
-            ap.error(f"the Dask costs {exc}; or --no-dask")
+            ap.error(f"measuring the Dask costs {exc}; or --no-dask")
     sizes = [int(s) for s in args.sizes.split(",")]
     n_steps = round(args.duration * 1000)
     print(f"sweep throughput: adaptive, task {args.task}, gamma x p.e. grid, v0 +-5 %, "
