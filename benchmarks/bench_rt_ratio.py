@@ -19,7 +19,7 @@ profiles at 1 kHz with the stall sentinels beside them.
    window) and the miss share against the platform's (step 1) share of wake-ups later
    than one period (1 ms at 1 kHz).
 
-The issue's target is loop misses at most twice the platform's on a quiet machine of this
+Target: loop misses at most twice the platform's on a quiet machine of this
 kind (2 cores, no SocketCAN: udp_multicast on loopback), at 1 kHz, both profiles.
 
 Measured 2026-12-17 on this 2-core machine (udp loopback, 1 kHz, 20 s each, ramp /
@@ -169,11 +169,8 @@ def profile_lines(name: str, m: HilSummary, platform: Platform) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_scenario_arguments(ap)
-    ap.set_defaults(task="ramp", controller="static", duration=20.0)
-    for action in ap._actions:
-        if action.dest in ("task", "duration"):
-            action.required = False
+    add_scenario_arguments(ap, duration=20.0, task="ramp")
+    ap.set_defaults(controller="static")
     ap.add_argument("--transport", default="auto", choices=("auto", "socketcan",
                                                             "udp-loopback"))
     ap.add_argument("--drive", default="both", choices=("both", "friction-hil", "cia402"))

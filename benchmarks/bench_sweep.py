@@ -11,7 +11,7 @@ core); "all cores" runs chunks of N on `--workers` processes. The arithmetic lim
 flops per ROS3P step (counted from ros3p.h) times the internal steps per period measured
 here, at the flop rate of a one-thread numpy DGEMM on this machine (its peak: vector
 FMA), so "x % of the limit" says how much of the core the batch turns into plant
-arithmetic. Issue 11's target: batched at N = 1024 >= 30x one by one per core.
+arithmetic. Target: batched at N = 1024 >= 30x one by one per core.
 """
 
 from __future__ import annotations
@@ -32,8 +32,10 @@ from collections.abc import Callable  # noqa: E402
 import numpy as np  # noqa: E402
 
 from controller.analysis.sweep import sweep_grid  # noqa: E402
-from controller.bench.batch import plan_chunks, run_batch, run_chunk  # noqa: E402
-from controller.bench.batched import BatchResult, run_batched_loop  # noqa: E402
+from controller.bench.batch import run_batch  # noqa: E402
+from controller.bench.batched_loop import BatchResult, run_batched_loop  # noqa: E402
+from controller.bench.chunks import plan_chunks, run_chunk  # noqa: E402
+from controller.bench.extras import MissingExtra, require  # noqa: E402
 from controller.bench.scenario import Scenario, run_scenario  # noqa: E402
 
 GAMMAS, AMPS = [1.0, 10.0, 100.0], [0.0, 0.005, 0.01, 0.02]
@@ -143,6 +145,11 @@ def main() -> None:
     ap.add_argument("--scheduler", help="measure the Dask costs on this cluster instead "
                                         "of a LocalCluster")
     args = ap.parse_args()
+    if not args.no_dask:
+        try:
+            require("cluster")
+        except MissingExtra as exc:
+            ap.error(f"measuring the Dask costs {exc}; or --no-dask")
     sizes = [int(s) for s in args.sizes.split(",")]
     n_steps = round(args.duration * 1000)
     print(f"sweep throughput: adaptive, task {args.task}, gamma x p.e. grid, v0 +-5 %, "

@@ -1,11 +1,10 @@
-"""What `identify` writes (issue 17): identify.md (a person reads it), identify.json
+"""What `identify` writes: identify.md (a person reads it), identify.json
 (strict JSON, every value with its unit and interval), identify.toml (the axis file's
 [plant] and [controller.params], units and the run in comments), friction_table.csv (the
 drive-native velocity-to-force table), record.csv (the raw data) and the pictures."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict
 from pathlib import Path
 
@@ -267,7 +266,3 @@ def _plots(out: Path, plan: Plan, r: Identification, cols: dict[str, np.ndarray]
     paths["residuals.png"] = save_figure(fig, out / "residuals.png",
                                          "Residual over time (|v| > 3 v0; inertia included)")
     return paths
-
-
-def finite_or_none(value: float) -> float | None:
-    return value if math.isfinite(value) else None

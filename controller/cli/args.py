@@ -14,7 +14,7 @@ import re
 import tempfile
 from pathlib import Path
 
-from controller.cli.errors import CliError
+from controller.cli.errors import CliError, require_extra
 from controller.fixed.registry import ARITHMETIC, ControlSpec
 from controller.law.params import ControllerParams
 from controller.law.reference import TASKS, Tone
@@ -23,10 +23,11 @@ from controller.runtime.overrides import OverrideError, apply_overrides, assigne
 
 
 def add_control_arguments(p: argparse.ArgumentParser, set_scopes: str = "controller",
-                          duration: float | None = None) -> None:
-    """Options that define a control law (`ControlSpec`) and its duration (required,
-    unless a default `duration` is given)."""
-    p.add_argument("--task", required=True, choices=list(TASKS), help="baseline task")
+                          duration: float | None = None, task: str | None = None) -> None:
+    """Options that define a control law (`ControlSpec`) and its duration (--task and
+    --duration required, unless a default `task` / `duration` is given)."""
+    p.add_argument("--task", required=task is None, default=task, choices=list(TASKS),
+                   help="baseline task" + (f" (default {task})" if task is not None else ""))
     p.add_argument("--controller", default="pid", choices=list(CONTROLLERS),
                    help="compensator (default: pid)")
     p.add_argument("--duration", type=float, required=duration is None, default=duration,
@@ -96,9 +97,13 @@ def check_out_dir(out: str | None, files: tuple[str, ...] = ("summary.json",)) -
 
     Missing parents are created only under the working directory (``out/run``); a folder
     elsewhere needs its parent to exist, so a typo never makes folders at the root. The
-    output `files` must not exist as folders; a probe file is written and removed."""
+    output `files` must not exist as folders; a probe file is written and removed. A PNG
+    among them needs the ``[plot]`` extra (matplotlib)."""
     if out is None:
         return
+    figures = [name for name in files if name.endswith(".png")]
+    if figures:
+        require_extra("plot", figures[0])
     path = Path(out)
     if path.exists() and not path.is_dir():
         raise CliError(f"--out {out!r} exists and is not a directory")

@@ -1,4 +1,4 @@
-"""``python -m controller identify``: commission an axis on its drive (issue 17): the
+"""``python -m controller identify``: commission an axis on its drive: the
 identification experiments as the controller node's law (`controller.law.experiments`),
 with everything ``run`` has (``--config axis.toml``, both drive profiles, the limits and
 faults latching exactly as in ``run``), then, with ``--out DIR``, the fit, the designed
@@ -85,7 +85,7 @@ def cmd_identify_node(args: argparse.Namespace) -> int:
     if args.out is not None:
         from controller.cli.args import check_out_dir
 
-        check_out_dir(str(args.out), ("identify.json",))
+        check_out_dir(str(args.out), ("identify.json", "stribeck.png"))  # and its figures
         if args.log is None:
             args.log = args.out / "controller.csv"
     seen: dict[str, Any] = {}

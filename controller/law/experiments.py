@@ -1,4 +1,4 @@
-"""Identification experiments as one fixed-step Controller (issue 17): what commissioning
+"""Identification experiments as one fixed-step Controller: what commissioning
 an axis runs through the drive seam, exactly like a control law.
 
 The plan (`plan_experiments`) is a list of segments with fixed tick ranges, each ending at
@@ -28,8 +28,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 
 from controller.law.base import RefSample
-
-KINDS = ("rest", "ramp", "pulse", "stribeck", "mass", "presliding")
 
 
 @dataclass(frozen=True)
