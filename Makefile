@@ -9,8 +9,9 @@ STAMP := $(VENV)/.installed
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml setup.py plant_emulator/plant/_lugre.c \
-		plant_emulator/plant/ros3p.h plant_emulator/plant/_lugre_batch.c controller/law/_batched.c
+$(STAMP): pyproject.toml setup.py plant_emulator/plant/_lugre.c plant_emulator/plant/ros3p.h \
+		plant_emulator/plant/ros3p_layout.h plant_emulator/plant/_lugre_batch.c csrc/pyext.h \
+		controller/law/_batched.c
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'
@@ -47,6 +48,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/lint-imports --no-cache
 	$(PY) firmware_ref/gen_header.py --check
+	$(PY) plant_emulator/plant/gen_layout.py --check
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

@@ -1,30 +1,47 @@
 /*
  * The one-scenario entry of the plant's stiff integrator: advance(params, state, force, dt)
- * over one control period. The method (ROS3P with error control) is in ros3p.h, shared
- * with the batched stepper (_lugre_batch.c).
+ * over one control period, the ROS3P code of ros3p.h at a width of one lane.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#define ROS3P_LANES 1
 #include "ros3p.h"
 
 static PyObject *py_advance(PyObject *self, PyObject *args)
 {
     (void)self;
-    params_t p;
-    double y[4], u, t, dt, h;
-    if (!PyArg_ParseTuple(args, "(ddddddddiidddddddd)dddddddd",
-                          &p.m, &p.alpha0, &p.alpha1, &p.v0, &p.b, &p.sigma0, &p.sigma1,
-                          &p.vc, &p.lugre, &p.lorentz, &p.a1amp, &p.a1w, &p.wa,
-                          &p.rtol, &p.atol_x, &p.atol_v, &p.atol_z, &p.atol_ua,
-                          &y[0], &y[1], &y[2], &y[3], &t, &u, &dt, &h))
+    PyObject *params;
+    double q[ROS3P_NPARAMS], s[ROS3P_NSTATE], u, t, dt;
+    if (!PyArg_ParseTuple(args, "Odddddddd", &params, &s[ROS3P_S_X], &s[ROS3P_S_V],
+                          &s[ROS3P_S_Z], &s[ROS3P_S_UA], &t, &u, &dt, &s[ROS3P_S_H]))
         return NULL;
-    p.hmin = 1e-12;
-    long ns = 0, nr = 0;
-    if (advance(&p, y, u, t, dt, &h, &ns, &nr) != 0) {
-        PyErr_Format(PyExc_FloatingPointError, "plant integration diverged at t=%g", t);
+    PyObject *seq = PySequence_Fast(params, "params: a sequence of floats");
+    if (!seq) return NULL;
+    if (PySequence_Fast_GET_SIZE(seq) != ROS3P_NPARAMS) {
+        PyErr_Format(PyExc_ValueError, "params: %zd values, expected %d",
+                     PySequence_Fast_GET_SIZE(seq), ROS3P_NPARAMS);
+        Py_DECREF(seq);
         return NULL;
     }
-    return Py_BuildValue("(ddddddll)", y[0], y[1], y[2], y[3], t + dt, h, ns, nr);
+    for (int k = 0; k < ROS3P_NPARAMS; k++) {
+        q[k] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, k));
+        if (q[k] == -1.0 && PyErr_Occurred()) { Py_DECREF(seq); return NULL; }
+    }
+    Py_DECREF(seq);
+    int64_t steps = 0, rejected = 0;
+    int8_t status = 0;
+    ros3p_advance(1, q, s, &u, t, dt, &steps, &rejected, &status);
+    if (status) {
+        char *when = PyOS_double_to_string(t, 'g', 6, 0, NULL);
+        if (when) {
+            PyErr_Format(PyExc_FloatingPointError, "plant integration diverged at t=%s", when);
+            PyMem_Free(when);
+        }
+        return NULL;
+    }
+    return Py_BuildValue("(ddddddLL)", s[ROS3P_S_X], s[ROS3P_S_V], s[ROS3P_S_Z],
+                         s[ROS3P_S_UA], t + dt, s[ROS3P_S_H], (long long)steps,
+                         (long long)rejected);
 }
 
 static PyMethodDef methods[] = {

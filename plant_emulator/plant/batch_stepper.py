@@ -2,9 +2,10 @@
 
 Every plant has its own parameters (`PlantParams`, any variant of chapter 5.3), state and
 step-size proposal h, and the compiled loop (`_lugre_batch.c`) runs for each the same
-ROS3P code as `stepper.Plant` (the shared `ros3p.h`) with its own error control: plant j
-after `advance` is bit for bit what `Plant.advance` gives for it alone. A plant whose
-integration diverges is marked in `status` and left as it is; the others go on.
+ROS3P code as `stepper.Plant` (the one text `ros3p.h`, eight lanes wide here, one there)
+with its own error control: plant j after `advance` is bit for bit what `Plant.advance`
+gives for it alone. A plant whose integration diverges is marked in `status` and left as
+it is; the others go on.
 """
 
 from __future__ import annotations
@@ -14,11 +15,12 @@ from collections.abc import Sequence
 import numpy as np
 
 from plant_emulator.plant import _lugre_batch
+from plant_emulator.plant.layout import STATE_NAMES
 from plant_emulator.plant.params import PlantParams
 from plant_emulator.plant.stepper import StepperTolerances, packed_params
 
-#: Rows of `PlantBatch.state`.
-STATE_ROWS = ("x", "v", "z", "ua", "h")
+#: Rows of `PlantBatch.state` (`layout.STATE_ROWS`).
+STATE_ROWS = STATE_NAMES
 
 
 class PlantBatch:

@@ -3,7 +3,7 @@
 The stiff dynamics (bristle rate sigma0 |v| / g(v) up to 1e5 1/s; a ~50 Hz presliding
 oscillator at rest) are integrated inside each period by ROS3P, an L-stable order-3
 Rosenbrock method with the exact Jacobian and embedded error control, compiled
-(`_lugre.c`; the method is `ros3p.h`, which `batch_stepper` shares for N plants at once).
+(`_lugre.c`: the one text `ros3p.h` at one lane; `batch_stepper` runs it at eight).
 Accuracy against scipy Radau at rtol 1e-9 is measured in
 tests/plant_emulator/plant/test_stepper_accuracy.py; speed in benchmarks/bench_plant.py.
 """
@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 from plant_emulator.plant import _lugre
 from plant_emulator.plant.friction import friction_force
+from plant_emulator.plant.layout import pack
 from plant_emulator.plant.params import PlantParams
 
 
@@ -44,15 +45,15 @@ class StepperTolerances:
 
 
 def packed_params(p: PlantParams, tolerances: StepperTolerances | None = None
-                  ) -> tuple[float | int, ...]:
-    """The stepper's parameter tuple (the field order of params_t in ros3p.h)."""
+                  ) -> tuple[float, ...]:
+    """The stepper's packed parameter set (the order of `layout.PARAMS`)."""
     tol = tolerances or StepperTolerances()
-    return (
-        p.m, p.alpha0, p.alpha1, p.v0, p.b, p.sigma0, p.sigma1, p.vc,
-        int(p.h_kind == "lugre"), int(p.stribeck == "lorentz"),
-        p.alpha1_amp, p.alpha1_rad_s, 2.0 * math.pi * p.actuator_hz,
-        tol.rtol, tol.atol_x, tol.atol_v, tol.atol_z, tol.atol_ua,
-    )
+    return pack(
+        m=p.m, alpha0=p.alpha0, alpha1=p.alpha1, v0=p.v0, b=p.b, sigma0=p.sigma0,
+        sigma1=p.sigma1, vc=p.vc, lugre=p.h_kind == "lugre", lorentz=p.stribeck == "lorentz",
+        a1amp=p.alpha1_amp, a1w=p.alpha1_rad_s, wa=2.0 * math.pi * p.actuator_hz,
+        rtol=tol.rtol, atol_x=tol.atol_x, atol_v=tol.atol_v, atol_z=tol.atol_z,
+        atol_ua=tol.atol_ua)
 
 
 class Plant:
@@ -79,6 +80,4 @@ class Plant:
             self._packed, state.x, state.v, state.z, state.ua, state.t, force, dt, state.h)
         self.steps += ns
         self.rejected += nr
-        if self.params.actuator_hz == 0.0:
-            ua = force
-        return PlantState(x, v, z, ua, t, h)
+        return PlantState(x, v, z, ua, t, h)  # without actuator lag ua is the force
