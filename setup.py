@@ -5,11 +5,10 @@ ros3p.h at a lane width of 1 and 8, and the float laws over N scenarios
 
 from setuptools import Extension, find_packages, setup
 
-FLAGS = ["-O2", "-std=c99", "-Wall", "-Wextra"]
-# the batched kernels: -O3 lets the compiler overlap the lanes; contraction stays off (no
-# FMA) and no value-changing option is set, so every operation rounds as the scalar
-# code's does
-BATCH_FLAGS = ["-O3", "-std=c99", "-ffp-contract=off", "-Wall", "-Wextra"]
+# one set for every module: -O3 lets the compiler overlap the lanes; contraction stays off
+# (no FMA) and no value-changing option is set, so every operation rounds as written and
+# as the Python it mirrors (the batched = one-by-one tests hold bit for bit)
+FLAGS = ["-O3", "-std=c99", "-ffp-contract=off", "-Wall", "-Wextra"]
 
 PLANT = "plant_emulator/plant/"
 ROS3P = [PLANT + "ros3p.h", PLANT + "ros3p_layout.h", "csrc/pyext.h"]
@@ -23,8 +22,8 @@ setup(
         Extension("plant_emulator.plant._lugre", [PLANT + "_lugre.c"], include_dirs=["csrc"],
                   depends=ROS3P, extra_compile_args=FLAGS),
         Extension("plant_emulator.plant._lugre_batch", [PLANT + "_lugre_batch.c"],
-                  include_dirs=["csrc"], depends=ROS3P, extra_compile_args=BATCH_FLAGS),
+                  include_dirs=["csrc"], depends=ROS3P, extra_compile_args=FLAGS),
         Extension("controller.law._batched", ["controller/law/_batched.c"],
-                  extra_compile_args=BATCH_FLAGS),
+                  include_dirs=["csrc"], depends=["csrc/pyext.h"], extra_compile_args=FLAGS),
     ],
 )

@@ -1,5 +1,6 @@
 /*
- * Helpers shared by the extension modules (the plant's steppers, the batched laws).
+ * Helpers shared by the extension modules (the plant's steppers, the batched laws);
+ * included after Python.h (with PY_SSIZE_T_CLEAN defined).
  */
 #ifndef PYEXT_H
 #define PYEXT_H

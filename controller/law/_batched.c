@@ -17,6 +17,7 @@
 #include <Python.h>
 #include <math.h>
 #include <stdint.h>
+#include "pyext.h"
 
 enum { LAW_PID = 0, LAW_STATIC = 1, LAW_ADAPTIVE = 2, LAW_OBSERVER = 3 };
 enum { TASK_RAMP = 0, TASK_SINE = 1, TASK_STEP = 2 };
@@ -180,15 +181,6 @@ static double law_step(const double *q, double *st, double x, double v, ref_t r)
     st[S_F_HAT] = f_hat;
     st[S_S] = s;
     return clamp_symmetric(u_lin + f_hat, q[P_FORCE_LIMIT]);
-}
-
-static int check_len(const Py_buffer *b, Py_ssize_t n, const char *name)
-{
-    if (b->len != n) {
-        PyErr_Format(PyExc_ValueError, "%s: %zd bytes, expected %zd", name, b->len, n);
-        return -1;
-    }
-    return 0;
 }
 
 /* tick(n, params, state, t, x, v, status, out): references and force commands at t. */

@@ -44,8 +44,8 @@
 #define ROS3P_HMIN 1e-12 /* a step this small is accepted whatever its error */
 
 /* lane_rhs, lane_solve and lane_load are called, not inlined: inlined into the round loop
-   of ros3p_advance (as `static inline` lets GCC do) the batch ran 15 % slower
-   (benchmarks/bench_plant.py's batch line). */
+   of ros3p_advance (as `static inline` lets GCC -O3 do) the batch ran 15 % slower
+   (N = 1024 scenarios, 8 lanes). */
 
 /* ROS3P coefficients (Hairer-Wanner form: G = 1/(h gamma) - J). */
 static const double GAM = 7.886751345948129e-01;
@@ -258,8 +258,8 @@ static int lane_load(ros3p_batch_t *B, int l)
 }
 
 /* The step-size control of lane l after its trial step (y1, err) of size hs: accept or
-   reject it, propose the next h; 1 when the lane's scenario is done (period end or
-   diverged), stored. */
+   reject it and propose the next h. Returns 1 at the period's end, -1 if the scenario
+   diverged (either way it is stored), else 0. */
 static inline int lane_control(ros3p_batch_t *B, int l, double y1[4][NL], double err,
                                double hs, int last)
 {
