@@ -69,11 +69,13 @@ static inline double min_(double a, double b)
     return isnan(a) ? b : (isnan(b) ? a : (a < b ? a : b));
 }
 
-/* One parameter set per lane: a row of NL per field of ros3p_layout.h. */
+/* One parameter set per lane: a row of NL per field of ros3p_layout.h, and the two flags
+   as ints (tested in every right-hand side). */
 typedef struct {
 #define X(name, index) double name[NL];
     ROS3P_PARAMS(X)
 #undef X
+    int is_lugre[NL], is_lorentz[NL];
 } lane_params_t;
 
 /* Lane l takes the packed parameter set q (ROS3P_NPARAMS doubles). */
@@ -82,6 +84,8 @@ static inline void lane_set_params(lane_params_t *P, int l, const double *q)
 #define X(name, index) P->name[l] = q[index];
     ROS3P_PARAMS(X)
 #undef X
+    P->is_lugre[l] = P->lugre[l] != 0.0;
+    P->is_lorentz[l] = P->lorentz[l] != 0.0;
 }
 
 /* phi(v) = sigma0 h(v) / g(v, t) of every lane (eq. 2.4), and its slope in v if dphi. */
@@ -92,16 +96,16 @@ static inline void lane_phi(const lane_params_t *P, const double *v, const doubl
     for (int l = 0; l < NL; l++) {
         a[l] = fabs(v[l]);
         dh[l] = (v[l] > 0.0) ? 1.0 : (v[l] < 0.0 ? -1.0 : 0.0);
-        if (P->lugre[l] == 0.0 && a[l] <= P->vc[l]) { a[l] = P->vc[l]; dh[l] = 0.0; }
+        if (!P->is_lugre[l] && a[l] <= P->vc[l]) { a[l] = P->vc[l]; dh[l] = 0.0; }
         r[l] = v[l] / P->v0[l];
     }
     for (int l = 0; l < NL; l++) {  /* the libm calls, lane by lane */
-        shape[l] = (P->lorentz[l] != 0.0) ? 0.0 : exp(-r[l] * r[l]);
+        shape[l] = P->is_lorentz[l] ? 0.0 : exp(-r[l] * r[l]);
         c1[l] = (P->a1amp[l] != 0.0) ? cos(P->a1w[l] * tt[l]) : 0.0;
     }
     for (int l = 0; l < NL; l++) {
         double dshape;
-        if (P->lorentz[l] != 0.0) {
+        if (P->is_lorentz[l]) {
             double q = 1.0 / (1.0 + r[l] * r[l]);
             shape[l] = q;
             dshape = -2.0 * r[l] / P->v0[l] * q * q;
@@ -126,7 +130,7 @@ static inline double lane_friction(const lane_params_t *P, int l, double v, doub
 
 /* f = dy/dt of every lane at its time tt (eq. 2.1-2.4), with phi (and dphi if given). */
 static void lane_rhs(const lane_params_t *P, double y[4][NL], const double *u,
-                            const double *tt, double f[4][NL], double *phi, double *dphi)
+                     const double *tt, double f[4][NL], double *phi, double *dphi)
 {
     lane_phi(P, y[1], tt, phi, dphi);
     for (int l = 0; l < NL; l++) {
