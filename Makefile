@@ -24,7 +24,7 @@ demo: $(STAMP)
 
 # The chapter 2 PID baselines offline (figures 2-7, 2-8, 2-9).
 baselines: $(STAMP)
-	$(PY) -m controller.cli.baselines --out out/baselines
+	$(VENV)/bin/friction-hil baselines --out out/baselines
 
 # Host suite (one test file per worker, a worker per core), then the HIL suite on a real
 # vcan0 (natively, or in the QEMU guest).

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import can
 
-from controller.bench.hil import Session
+from controller.bench.processes import Session
 from controller.bus.canopen import eds
 from controller.drives.canopen_setup import Cia402Settings
 from controller.drives.cia402 import Cia402Drive

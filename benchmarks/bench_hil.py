@@ -25,7 +25,8 @@ import argparse
 import os
 import sys
 
-from controller.bench.hil import HilConfig, run_hil
+from controller.bench.hil import run_hil
+from controller.bench.profiles import HilConfig
 from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
 from controller.runtime.realtime import parse_priority
 from controller.runtime.timing import LatencyStats

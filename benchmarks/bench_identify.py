@@ -70,7 +70,7 @@ def main() -> int:
                 if mode == "realtime":
                     import numpy as np
 
-                    from controller.bench.hil import read_record
+                    from controller.bench.hil_results import read_record
                     drive = read_record(Path(tmp) / "hil" / "drive.csv")
                     late = f", {int(np.sum(drive['late']))} late ticks"
             print(f"{profile:12s} {mode:9s} wall {wall:6.1f} s ({plan.duration / wall:5.2f}x "

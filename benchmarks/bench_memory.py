@@ -5,7 +5,7 @@ frames, ``friction-hil``, and CiA 402 cyclic synchronous torque, ``cia402``).
     python benchmarks/bench_memory.py [--minutes 10] [--rate 1000] [--every 30]
         [--drive both|friction-hil|cia402] [--lockstep] [--transport auto]
 
-Both nodes run as processes on the HIL bus (`controller.bench.hil.Session`, which also
+Both nodes run as processes on the HIL bus (`controller.bench.processes.Session`, which also
 logs every frame), with the harness' own node options (`drive_args`, `controller_args`),
 each streaming its record to disk. Every `--every` s the script reads VmRSS of each
 process from /proc and prints it; at the end, per profile and node, the largest RSS after
@@ -59,7 +59,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from controller.bench.hil import HilConfig, Session, controller_args, drive_args
+from controller.bench.processes import Session
+from controller.bench.profiles import HilConfig, controller_args, drive_args
 from controller.bench.scenario import Scenario
 from controller.runtime.records import read_json
 

@@ -53,7 +53,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from controller.bench.hil import HilConfig, child_env, run_hil
+from controller.bench.hil import run_hil
+from controller.bench.processes import child_env
+from controller.bench.profiles import HilConfig
 from controller.bench.stall_sentinel import PRIORITY, read_gaps
 from controller.bench.summary import HilSummary
 from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args

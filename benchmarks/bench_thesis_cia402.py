@@ -19,8 +19,9 @@ import tempfile
 from pathlib import Path
 
 from controller.bench.closed_loop import WireModel, run_closed_loop
-from controller.bench.hil import HilConfig, run_hil
+from controller.bench.hil import run_hil
 from controller.bench.metrics import summarize
+from controller.bench.profiles import HilConfig
 from controller.bench.scenario import Scenario
 from controller.fixed.registry import build_controller
 from controller.law.reference import Tone

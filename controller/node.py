@@ -48,7 +48,6 @@ from controller.runtime.timing import (
     ClockMap,
     LatencyAccumulator,
     LatencyStats,
-    busy_wait,
     gc_paused,
     now_ns,
 )
@@ -142,7 +141,6 @@ class NodeConfig:
     stale_timeout: float | None = None
     limits: Limits = field(default_factory=Limits)
     idle_exit: float | None = None
-    overruns: dict[int, int] = field(default_factory=dict)  # tick -> busy-wait us (tests)
     wall_clock_ticks: bool = True
     lockstep_timeout: float = LOCKSTEP_WINDOW_S
     relative_start: bool = False  # the task starts where the axis is at tick 0
@@ -173,17 +171,6 @@ class NodeConfig:
         if self.stale_timeout:
             return self.stale_timeout
         return self.stale_cycles * self.dt if self.wall_clock_ticks else self.lockstep_timeout
-
-
-def parse_overrun(text: str) -> tuple[int, int]:
-    """``TICK:US`` -> (tick, microseconds): tick >= 0, microseconds > 0."""
-    try:
-        tick, us = (int(part) for part in text.split(":"))
-    except ValueError:
-        raise ValueError(f"overrun {text!r}: expected TICK:US (integers)") from None
-    if tick < 0 or us <= 0:
-        raise ValueError(f"overrun {text!r}: TICK must be >= 0 and US > 0")
-    return tick, us
 
 
 class ControlLaw:
@@ -458,8 +445,6 @@ class ControllerNode:
                 self.latch(frames.Fault.LIMIT_FORCE, f"|u| = {abs(u)!r} N > {lim.force}",
                            send=False)
         u_sent = 0.0 if self.latched else u
-        if tick in self.cfg.overruns:
-            busy_wait(1000 * self.cfg.overruns[tick])
         compute = now_ns() - rx_ns
         self.drive.command(tick, u_sent)
         tx_ns = now_ns()

@@ -1,24 +1,25 @@
 """``python -m plant_emulator``: the drive emulator node on a CAN bus, in one of two drive
 profiles (``--drive``):
 
-- ``friction-hil`` (default): this project's own DBC frames (see `node`)::
+- ``friction-hil`` (default): this project's own DBC frames (see `plant_emulator.drives.own`)::
 
     python -m plant_emulator --interface socketcan --channel vcan0 --mode realtime \\
         --rate 1000 --duration 10 [--set plant.NAME=VALUE] [--variant NAME] \\
         [--cmd-timeout-cycles 10] [--log record.csv] [--summary drive.json]
 
 - ``cia402``: a CANopen CiA 402 servo drive in cyclic synchronous torque, paced by the
-  master's SYNC (see `cia402_drive`, `cia402_node`)::
+  master's SYNC (see `plant_emulator.drives.cia402`)::
 
     python -m plant_emulator --drive cia402 --node-id 5 --interface socketcan \\
         --channel can0 [--eds FILE] [--mode realtime|lockstep] [--duration S] \\
         [--idle-exit S] [--exit-on-session-end] [--log record.csv] [--summary drive.json]
 
-Options of one profile given to the other are refused. Exit code 0 after the run (also
-when stopped by SIGTERM / SIGINT; the record is still written), 1 if it ran but went to
-safe torque off (friction-hil) or ran a fault reaction (cia402), 2 for bad arguments or a
-bus that cannot be opened. SIGUSR1 re-arms after a safe torque off (friction-hil) or acts
-as the drive's fault reset input (cia402).
+Options of one profile given to the other are refused (`plant_emulator.drives`: the
+profiles, each set up by its module, and the options only it takes). Exit code 0 after
+the run (also when stopped by SIGTERM / SIGINT; the record is still written), 1 if it
+ran but went to safe torque off (friction-hil) or ran a fault reaction (cia402), 2 for
+bad arguments or a bus that cannot be opened. SIGUSR1 re-arms after a safe torque off
+(friction-hil) or acts as the drive's fault reset input (cia402).
 """
 
 from __future__ import annotations
@@ -36,15 +37,8 @@ from controller.runtime.process import run_node
 from controller.runtime.realtime import DEFAULT_PRIORITY, parse_priority
 from controller.runtime.records import OutputError
 from controller.runtime.timing import LOCKSTEP_WINDOW_S
-from plant_emulator.drives.own import DriveConfig, DriveNode
-from plant_emulator.plant.params import VARIANTS, variant
-
-#: Options of one profile only (dest -> flag), with today's defaults of friction-hil.
-FRICTION_HIL_ONLY = {"rate": ("--rate", 1000.0), "cmd_timeout_cycles":
-                     ("--cmd-timeout-cycles", 10), "spin_us": ("--spin-us", 200.0),
-                     "start_delay": ("--start-delay", 0.05)}
-CIA402_ONLY = {"node_id": "--node-id", "eds": "--eds", "idle_exit": "--idle-exit",
-               "exit_on_session_end": "--exit-on-session-end"}
+from plant_emulator.drives import DEFAULT_PROFILE, ONLY_OPTIONS, PROFILES, emulator_profile
+from plant_emulator.plant.params import VARIANTS, PlantParams, variant
 
 
 def _version() -> str:
@@ -63,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
                                        "torque off (friction-hil) or ran a fault reaction "
                                        "(cia402); 2 could not run (bad input, no bus)")
     p.add_argument("--version", action="version", version=_version())
-    p.add_argument("--drive", choices=("friction-hil", "cia402"), default="friction-hil",
+    p.add_argument("--drive", choices=tuple(PROFILES), default=DEFAULT_PROFILE,
                    help="drive profile: friction-hil (this project's DBC frames, default) or "
                         "cia402 (CANopen CiA 402, cyclic synchronous torque)")
     add_bus_arguments(p)
@@ -119,39 +113,14 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _refuse(args: argparse.Namespace, flags: dict[str, str], profile: str) -> None:
-    given = [flag for dest, flag in flags.items() if getattr(args, dest) is not None]
-    if given:
-        raise ValueError(f"{', '.join(given)} {'does' if len(given) == 1 else 'do'} not "
-                         f"apply to --drive {profile}")
-
-
-def _friction_hil(args: argparse.Namespace, p: argparse.ArgumentParser):  # -> node
-    _refuse(args, CIA402_ONLY, "friction-hil")
-    if args.duration is None:
-        p.error("the following arguments are required: --duration")
-    for dest, (_flag, default) in FRICTION_HIL_ONLY.items():
-        if getattr(args, dest) is None:
-            setattr(args, dest, default)
-    targets = apply_overrides({"plant": variant(args.variant)}, args.overrides)
-    return DriveConfig(args.rate, args.duration, targets["plant"], args.mode,
-                       args.cmd_timeout_cycles, args.spin_us, args.lockstep_timeout,
-                       args.start_delay, args.x0)
-
-
-def _cia402(args: argparse.Namespace):  # -> Cia402Config
-    from plant_emulator.drives.cia402.device import Cia402Config
-
-    _refuse(args, {dest: flag for dest, (flag, _d) in FRICTION_HIL_ONLY.items()}, "cia402")
-    if args.node_id is None:
-        raise ValueError("--drive cia402 needs --node-id (1..127)")
-    if args.eds is not None and not args.eds.is_file():
-        raise ValueError(f"EDS file {args.eds} not found")
-    targets = apply_overrides({"plant": variant(args.variant)}, args.overrides)
-    return Cia402Config(args.node_id, args.eds, targets["plant"], args.mode, args.duration,
-                        args.lockstep_timeout, 30.0 if args.idle_exit is None
-                        else args.idle_exit, session_exit=bool(args.exit_on_session_end),
-                        x0=args.x0)
+def _refuse(args: argparse.Namespace) -> None:
+    """ValueError naming the options of other profiles that were given."""
+    for profile, flags in ONLY_OPTIONS.items():
+        given = [flag for dest, flag in flags.items()
+                 if profile != args.drive and getattr(args, dest) is not None]
+        if given:
+            raise ValueError(f"{', '.join(given)} {'does' if len(given) == 1 else 'do'} "
+                             f"not apply to --drive {args.drive}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -160,36 +129,28 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    profile = emulator_profile(args.drive)
+
+    def plant() -> PlantParams:
+        return apply_overrides({"plant": variant(args.variant)}, args.overrides)["plant"]
+
     try:
-        cfg = _friction_hil(args, p) if args.drive == "friction-hil" else _cia402(args)
+        _refuse(args)
+        cfg = profile.config(args, plant, p.error)
         rt_priority = parse_priority(args.rt_priority)
+        make_node = profile.node(cfg)
     except (OverrideError, ValueError) as exc:
         print(f"plant_emulator: error: {exc}", file=sys.stderr)
         return 2
-    if args.drive == "cia402":
-        logging.getLogger("canopen").setLevel(logging.WARNING)  # its per-SDO info lines
-        try:
-            from plant_emulator.drives.cia402.node import Cia402Node
-
-            od = _load_eds(cfg)
-        except ValueError as exc:
-            print(f"plant_emulator: error: {exc}", file=sys.stderr)
-            return 2
     try:
         bus = bus_from_args(args)
     except TransportError as exc:
         print(f"plant_emulator: error: {exc}", file=sys.stderr)
         return 2
-    if args.drive == "cia402":
-        node = Cia402Node(bus, cfg, od)
+    node = make_node(bus)
 
-        def rearm() -> None:
-            node.drive.rearm_requested = True
-    else:
-        node = DriveNode(bus, cfg)
-
-        def rearm() -> None:
-            node.drive.rearm_requested = True
+    def rearm() -> None:
+        node.drive.rearm_requested = True
 
     try:
         return run_node(node, bus, rearm, args.ready, args.log, args.summary, args.cpu,
@@ -197,28 +158,6 @@ def main(argv: list[str] | None = None) -> int:
     except OutputError as exc:
         print(f"plant_emulator: error: {exc}", file=sys.stderr)
         return 2
-
-
-def _load_eds(cfg):  # -> canopen.ObjectDictionary
-    """The EDS parsed, with the objects the emulated drive needs (ValueError if not)."""
-    from controller.bus.canopen import eds
-
-    try:
-        od = eds.load_od(cfg.eds, cfg.node_id)
-    except Exception as exc:  # canopen raises many kinds on a broken file
-        raise ValueError(f"cannot read EDS {cfg.eds or eds.eds_path()}: {exc}") from exc
-    needed = (eds.CONTROLWORD, eds.STATUSWORD, eds.TARGET_TORQUE, eds.MODES,
-              eds.INTERPOLATION_PERIOD, eds.CYCLE_PERIOD, eds.SYNC_COB_ID, eds.EMCY_COB_ID,
-              eds.HEARTBEAT_CONSUMER, eds.HEARTBEAT_PRODUCER, eds.INCREMENTS_PER_M,
-              eds.FORCE_PER_TORQUE, eds.RATED_TORQUE, eds.MAX_TORQUE,
-              eds.QUICK_STOP_OPTION, eds.FAULT_REACTION_OPTION,
-              eds.QUICK_STOP_DECELERATION, eds.RPDO_TIMEOUT_PERIODS, eds.SYNC_LOSS_PERIODS,
-              eds.STANDSTILL_WINDOW, eds.SYNC_OVERFLOW, eds.RPDO_COM, eds.TPDO_COM)
-    missing = [f"0x{i:04X}" for i in needed if i not in od]
-    if missing:
-        raise ValueError(f"EDS {cfg.eds or eds.eds_path()} lacks objects the emulated drive "
-                         f"needs: {', '.join(missing)}")
-    return od
 
 
 if __name__ == "__main__":

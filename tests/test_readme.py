@@ -104,7 +104,7 @@ def test_the_readme_hil_runs_stay_within_the_nodes_limits(tmp_path: Path,
 
     import numpy as np
 
-    from controller.bench.hil import offline_replay
+    from controller.bench.hil_results import offline_replay
     from controller.cli.hil import add_hil_arguments, config_from_args
 
     for cmd in readme_commands():

@@ -10,8 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.bench.hil import HilConfig, HilError, HilStartError, read_record, run_hil
+from controller.bench.hil import run_hil
+from controller.bench.hil_results import read_record
 from controller.bench.identify_run import OWN_POSITION_LSB
+from controller.bench.processes import HilError, HilStartError
+from controller.bench.profiles import HilConfig
 from controller.bench.scenario import Scenario
 from controller.law.experiments import Plan
 from controller.node import Limits

@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from collections.abc import Sequence
 
 import numpy as np
 
 from controller.bench.closed_loop import Trace
-from controller.bench.hil import LOG_FILE, HilConfig, HilError, HilStartError, run_hil
+from controller.bench.hil import run_hil
+from controller.bench.processes import LOG_FILE, HilError, HilStartError
+from controller.bench.profiles import HilConfig
 from controller.bench.summary import FaultsInfo, HilSummary
 from controller.bus.transport import TransportError
 from controller.cli.args import check_out_dir
@@ -18,13 +19,12 @@ from controller.cli.errors import (
     EXIT_CODES_HELP,
     EXIT_FAULTED,
     EXIT_OK,
-    EXIT_USAGE,
     PROG,
     CliError,
 )
 from controller.cli.progress import add_progress_argument, progress_for
 from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
-from controller.node import Limits, parse_overrun
+from controller.node import Limits
 from controller.runtime.realtime import DEFAULT_PRIORITY, parse_priority
 from controller.runtime.records import OutputError, check_writable, json_text
 
@@ -94,9 +94,6 @@ def add_hil_arguments(p: argparse.ArgumentParser) -> None:
                         "measure the platform beside the run and split the misses into "
                         "loop and platform ones; --no-sentinel: not measured (their "
                         "wake-ups perturb a 1 kHz loop a little)")
-    g.add_argument("--overrun", action="append", default=[], metavar="TICK:US",
-                   help="timing fault: the controller busy-waits US microseconds before "
-                        "answering TICK (repeatable)")
     g.add_argument("--c-cycle", action="store_true",
                    help="lockstep, --controller adaptive --arith fixed: the controller "
                         "hands every frame to the firmware's C frame layer (fc_cycle) and "
@@ -113,12 +110,11 @@ def config_from_args(args: argparse.Namespace) -> HilConfig:
             raise CliError(str(exc)) from None
     try:
         limits = Limits(args.force_limit, args.x_min, args.x_max, args.v_max)
-        overruns = tuple(parse_overrun(text) for text in args.overrun)
         return HilConfig(scenario, args.mode, args.transport, args.channel, args.stale_cycles,
                          args.cmd_timeout_cycles, limits, args.spin_us, args.timeout,
                          args.pin_cpus, parse_priority(args.rt_priority), args.start_delay,
                          args.plot,
-                         overruns=overruns, sentinel=args.sentinel, drive=args.drive,
+                         sentinel=args.sentinel, drive=args.drive,
                          node_id=args.node_id, c_cycle=args.c_cycle,
                          frame_log=args.frame_log)
     except ValueError as exc:
@@ -231,17 +227,3 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     add_hil_arguments(p)
     p.set_defaults(func=cmd_hil)
 
-
-def main_hil(argv: Sequence[str] | None = None) -> int:
-    """``friction-hil hil`` without the top-level parser; returns the exit code."""
-    p = argparse.ArgumentParser(prog=f"{PROG} hil", epilog=EXIT_CODES_HELP)
-    add_hil_arguments(p)
-    try:
-        args = p.parse_args(argv)
-    except SystemExit as exc:
-        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
-    try:
-        return cmd_hil(args)
-    except CliError as exc:
-        print(f"{PROG} hil: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE

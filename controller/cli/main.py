@@ -27,6 +27,7 @@ COMMANDS = {
     "pe": "p.e. level of a run (definition 3.3.1), section 4.6",
     "hil": "HIL run: plant emulator and controller as CAN nodes",
     "identify": "identify an axis (mass, friction), design its loop",
+    "baselines": "the thesis' chapter 2 PID baselines offline (figures 2-7 to 2-9)",
 }
 
 

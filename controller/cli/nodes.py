@@ -1,5 +1,6 @@
-"""``python -m controller run|log|hil|inject|sentinel|probe``: the processes of a HIL run,
-and a look at a CiA 402 drive.
+"""``python -m controller run|log|inject|sentinel|probe|identify``: the node processes (of
+a HIL run, or on a real drive), and a look at a CiA 402 drive (the user's commands are
+``friction-hil``'s, `controller.cli.main`).
 
     python -m controller run --interface socketcan --channel can0 --task step \\
         --controller static --duration 60 [--bus-config can.ini] [--set controller.NAME=VALUE] \\
@@ -9,11 +10,11 @@ and a look at a CiA 402 drive.
 ``run`` is the controller node (`controller.node`): it exits 0 after answering the last tick
 of --duration (or on SIGTERM / SIGINT, or after --idle-exit seconds without a frame);
 SIGUSR1 re-arms a latched fault. ``log --out frames.blf`` logs every frame on the bus until
-SIGTERM, then until the bus has been quiet for --drain seconds. ``hil`` is
-``friction-hil hil``; ``inject`` and ``sentinel`` are the harness' fault injector and stall
-sentinel; ``probe`` reads a CiA 402 drive's position by SDO without moving it. Each
-subcommand imports only what it needs: ``run`` loads neither the plant
-emulator nor scipy nor matplotlib.
+SIGTERM, then until the bus has been quiet for --drain seconds. ``inject`` and
+``sentinel`` are the harness' fault injector and stall sentinel; ``probe`` reads a CiA
+402 drive's position by SDO without moving it; ``identify`` is the controller node with
+the identification experiments as its law. Each subcommand imports only what it needs:
+``run`` loads neither the plant emulator nor scipy nor matplotlib.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import sys
 PROG = "python -m controller"
 
 #: Subcommand -> module of this package with add_subparser(sub); imported on use only.
-SUBCOMMANDS = {"run": "run", "log": "log", "hil": "hil", "inject": "inject",
+SUBCOMMANDS = {"run": "run", "log": "log", "inject": "inject",
                "sentinel": "sentinel", "probe": "probe", "identify": "identify_node"}
 
 

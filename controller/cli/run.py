@@ -24,19 +24,18 @@ from controller.cli.args import add_control_arguments, control_from_args
 from controller.cli.axis_config import load_axis_config
 from controller.cli.errors import EXIT_CODES_HELP, EXIT_USAGE, CliError
 from controller.cli.nodes import PROG  # python -m controller, not friction-hil
-from controller.drives.base import DriveError
-from controller.node import ControllerNode, Limits, NodeConfig, parse_overrun
+from controller.drives.base import DEFAULT_PROFILE, PROFILES, DriveError, NodeProfile, node_profile
+from controller.node import ControllerNode, Limits, NodeConfig
 from controller.runtime.process import run_node
 from controller.runtime.realtime import DEFAULT_PRIORITY, parse_priority
 from controller.runtime.records import OutputError
 from controller.runtime.timing import LOCKSTEP_WINDOW_S
 
-PROFILES = ("friction-hil", "cia402")
 log = logging.getLogger("controller")
 
 #: Options an axis configuration file may set, with the defaults they have without one.
 FILE_DEFAULTS: dict[str, Any] = {
-    "interface": None, "channel": None, "bitrate": None, "drive": "friction-hil",
+    "interface": None, "channel": None, "bitrate": None, "drive": DEFAULT_PROFILE,
     "node_id": None, "master_id": 127, "eds": None, "fault_reset": False, "encoder": None,
     "rated_torque": None, "force_per_torque": None, "task": None, "controller": "pid",
     "arith": "float", "rate": 1000.0, "duration": None, "pe": [],
@@ -66,7 +65,7 @@ def add_run_arguments(run: argparse.ArgumentParser) -> None:
         action = run._option_string_actions[f"--{dest}"]
         action.required, action.help = False, help_text
     g = run.add_argument_group("drive")
-    g.add_argument("--drive", choices=PROFILES,
+    g.add_argument("--drive", choices=tuple(PROFILES),
                    help="drive profile: friction-hil (this project's DBC frames, default) "
                         "or cia402 (CANopen CiA 402 cyclic synchronous torque)")
     g.add_argument("--node-id", type=int, metavar="ID", help="cia402: the drive's node id")
@@ -121,9 +120,6 @@ def add_run_arguments(run: argparse.ArgumentParser) -> None:
                         f"{DEFAULT_PRIORITY} and locked memory where this user may, in real "
                         "time (lockstep: normal scheduling), else one line says why not; "
                         "P: SCHED_FIFO P; 0: normal scheduling")
-    o.add_argument("--overrun", action="append", default=[], metavar="TICK:US",
-                   help="timing fault for tests: busy-wait US microseconds before "
-                        "answering TICK (repeatable)")
     for dest in ("controller", "arith", "rate"):  # None: not given, the file may say
         run._option_string_actions[f"--{dest}"].default = None
 
@@ -146,37 +142,6 @@ def merged(args: argparse.Namespace) -> argparse.Namespace:
     return out
 
 
-def _cia402_settings(a: argparse.Namespace) -> Any:
-    from controller.bus.canopen.cia402 import AxisScaling
-    from controller.drives.canopen_setup import Cia402Settings
-
-    if a.node_id is None:
-        raise CliError("--drive cia402 needs --node-id N (or [drive] node_id in --config)")
-    scaling = None
-    given = [a.encoder is not None, a.rated_torque is not None, a.force_per_torque is not None]
-    if any(given):
-        if not all(given):
-            raise CliError("the axis scaling needs all of [drive] encoder, rated_torque and "
-                           "force_per_torque (or none: the EDS's)")
-        scaling = AxisScaling(a.encoder, a.rated_torque, a.force_per_torque)
-
-    def ms(seconds: float, name: str) -> int:
-        value = round(seconds * 1e3)
-        if abs(seconds * 1e3 - value) > 1e-6:
-            raise CliError(f"[safety] {name} = {seconds * 1e3:g} ms: CANopen heartbeats are "
-                           "whole milliseconds")
-        return value
-
-    return Cia402Settings(
-        a.node_id, Path(a.eds) if a.eds else None, a.master_id, scaling,
-        ms(a.drive_heartbeat, "drive_heartbeat"),
-        ms(a.drive_heartbeat_timeout, "drive_heartbeat_timeout"),
-        ms(a.master_heartbeat, "master_heartbeat"),
-        ms(a.master_heartbeat_timeout, "master_heartbeat_timeout"),
-        a.rpdo_timeout_cycles, fault_reset=bool(a.fault_reset), lockstep=a.lockstep,
-        lockstep_timeout_s=a.lockstep_timeout, torque_tolerance_n=a.torque_tolerance)
-
-
 def cmd_run(args: argparse.Namespace, make_law: Any = None) -> int:
     """The node; `make_law(limits, spec, wire_note) -> (law, ticks)`, if given, replaces the
     spec's control law and the duration (``python -m controller identify``)."""
@@ -184,39 +149,25 @@ def cmd_run(args: argparse.Namespace, make_law: Any = None) -> int:
     duration = a.duration
     a.duration = duration if duration is not None else 1.0  # validated placeholder
     spec = control_from_args(a)
-    if a.drive != "cia402":
-        for flag, value in (("--node-id", a.node_id), ("--eds", a.eds)):
-            if value is not None:
-                raise CliError(f"{flag} is for --drive cia402 (this run uses {a.drive})")
-    if a.c_cycle:
-        check_c_cycle(a, make_law)
+    profile = node_profile(a.drive)
     try:
-        wire = {}
-        if a.drive == "cia402":  # the limits against what CST's objects carry
-            settings = _cia402_settings(a)
-            od = settings.object_dictionary()
-            from controller.drives.cia402 import wire_of_objects
-
-            wire = {"wire": wire_of_objects(settings.axis_scaling(od, 0.0))}
-        limits = Limits(a.force_limit, a.x_min, a.x_max, a.v_max, **wire)
+        profile.refuse(a)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    if a.c_cycle:
+        check_c_cycle(a, make_law, profile)
+    try:
+        setup = profile.setup(a)  # the limits against what the profile's wire carries
+        limits = Limits(a.force_limit, a.x_min, a.x_max, a.v_max, wire=setup.wire)
         rt_priority = parse_priority(a.rt_priority)
         cfg = NodeConfig(spec, round(duration * spec.rate_hz) if duration is not None
                          else None, a.stale_cycles, a.stale_timeout, limits, a.idle_exit,
-                         dict(parse_overrun(o) for o in a.overrun),
                          wall_clock_ticks=not a.lockstep, lockstep_timeout=a.lockstep_timeout)
         period_ns = round(1e9 * cfg.dt)
-        drive_factory = None
-        if a.drive == "cia402":
-            scaling = settings.axis_scaling(od, limits.force)
-            from controller.drives.cia402 import Cia402Drive, wire_of
-
-            limits.check(wire_of(scaling))
-
-            def drive_factory(bus: Any) -> Any:
-                return Cia402Drive(bus, settings, period_ns, scaling, od)
+        setup.check(limits)
         law = None
         if make_law is not None:
-            law, ticks = make_law(limits, spec, scaling if a.drive == "cia402" else None)
+            law, ticks = make_law(limits, spec, setup.scaling)
             cfg = dataclasses.replace(cfg, ticks=ticks)
         else:  # the task starts where the axis stands, in the room the window has
             cfg = dataclasses.replace(cfg, relative_start=True,
@@ -230,9 +181,10 @@ def cmd_run(args: argparse.Namespace, make_law: Any = None) -> int:
         bus = bus_from_args(a)
     except TransportError as exc:
         raise CliError(str(exc)) from None
-    drive = drive_factory(bus) if drive_factory else None
     if parts is not None:
         drive, law = parts(bus)
+    else:
+        drive = setup.drive(bus, period_ns, cfg.wall_clock_ticks)
     node = ControllerNode(bus, cfg, drive, law)
 
     def rearm() -> None:
@@ -250,14 +202,16 @@ def cmd_run(args: argparse.Namespace, make_law: Any = None) -> int:
     return rc
 
 
-def check_c_cycle(a: argparse.Namespace, make_law: Any) -> None:
+def check_c_cycle(a: argparse.Namespace, make_law: Any, profile: NodeProfile) -> None:
     """--c-cycle runs the firmware's frame layer: this project's frames, its fixed-point
     step, lockstep (fc_cycle counts time in calls; the drive waits for every answer)."""
     if make_law is not None:
         raise CliError("--c-cycle is for python -m controller run (the C cycle runs the "
                        "adaptive step, not an identification)")
-    for ok, need in ((a.drive == "friction-hil", f"--drive friction-hil, not {a.drive}"),
-                     (a.arith == "fixed" and a.controller == "adaptive",
+    if not profile.c_cycle:
+        speak = [name for name in PROFILES if node_profile(name).c_cycle]
+        raise CliError(f"--c-cycle needs --drive {' or '.join(speak)}, not {a.drive}")
+    for ok, need in (((a.arith == "fixed" and a.controller == "adaptive"),
                       "--controller adaptive --arith fixed (the firmware step)"),
                      (a.lockstep, "--lockstep (fc_cycle counts time in calls: one a frame)")):
         if not ok:

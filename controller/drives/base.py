@@ -7,13 +7,19 @@ for CANopen CiA 402 cyclic synchronous torque) turns the frames of its bus into 
 cycle's command; it reports what the drive says about itself as a peer fault, and it
 knows how to bring the drive up (`open`) and leave it safe (`close`: zero force first).
 The node (`controller.node`) owns the law, the limits, the fault latch and the records.
+
+`PROFILES` names the module of each profile; its ``NODE_PROFILE`` (a `NodeProfile`)
+sets the profile up from the node's options (``python -m controller run``), so the
+command line holds no branch on the profile. A new profile is one module here with a
+`Drive` and a ``NODE_PROFILE``, and one line in `PROFILES`.
 """
 
 from __future__ import annotations
 
+import importlib
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import can
 
@@ -127,3 +133,48 @@ def check_limits(force: float, x_min: float, x_max: float, v_max: float,
             raise ValueError(f"{name} {value!r} {unit} must be finite and inside "
                              f"({lo:g}, {hi:g}) {unit}, the range {wire.source} carries "
                              "(a limit at or beyond it can never trip)")
+
+
+class HardLimits(Protocol):
+    """What a profile's set-up needs of the node's limits."""
+
+    force: float
+
+    def check(self, wire: WireRange) -> None: ...
+
+
+class DriveSetup(Protocol):
+    """A profile configured from the node's options, before the bus is open."""
+
+    wire: WireRange  # what the limits are checked against before the drive is known
+    scaling: Any  # the axis units an identification is given (None: fixed by the wire)
+
+    def check(self, limits: HardLimits) -> None:
+        """The limits against what the drive carries (ValueError naming the limit)."""
+
+    def drive(self, bus: can.BusABC, period_ns: int, wall_clock_ticks: bool) -> Drive:
+        """The profile's drive on `bus`."""
+
+
+class NodeProfile(Protocol):
+    """How the controller node's command line sets one profile up."""
+
+    name: str
+    c_cycle: bool  # the firmware's C frame layer speaks this profile
+
+    def refuse(self, options: Any) -> None:
+        """ValueError naming an option (argparse dest) given that is another profile's."""
+
+    def setup(self, options: Any) -> DriveSetup:
+        """The profile from the node's options (ValueError for bad ones)."""
+
+
+#: Drive profile -> the module holding its `Drive` and ``NODE_PROFILE`` (imported on use:
+#: the CiA 402 profile loads canopen).
+PROFILES = {"friction-hil": "controller.drives.own", "cia402": "controller.drives.cia402"}
+DEFAULT_PROFILE = "friction-hil"
+
+
+def node_profile(name: str) -> NodeProfile:
+    """The profile called `name` (KeyError if none is)."""
+    return importlib.import_module(PROFILES[name]).NODE_PROFILE

@@ -36,6 +36,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import can
@@ -44,7 +45,7 @@ from controller.bus.canopen import cia402, cob
 from controller.bus.canopen.cia402 import AxisScaling, Command, State
 from controller.bus.canopen.pdo import PdoError
 from controller.bus.own.receiver import RxStats, recv_error_text
-from controller.drives.base import DriveError, NodeState, Sample, WireRange
+from controller.drives.base import DriveError, HardLimits, NodeState, Sample, WireRange
 from controller.drives.canopen_setup import Cia402Settings, Configured, configure
 from controller.runtime.timing import ClockMap, now_ns
 
@@ -135,6 +136,73 @@ def wire_of_objects(scaling: AxisScaling) -> WireRange:
     return WireRange(top, top, cia402.INT16_MAX * scaling.newton_per_permille,
                      "0x6064 / 0x606C (int32 increments) / 0x6072 (int16 per mille of the "
                      "rated torque 0x6076)")
+
+
+class Cia402Setup:
+    """A CiA 402 drive from the node's options: its settings and object dictionary (the
+    EDS), the axis units once the force limit is known."""
+
+    def __init__(self, settings: Cia402Settings) -> None:
+        self.settings = settings
+        self.od = settings.object_dictionary()
+        self.wire = wire_of_objects(settings.axis_scaling(self.od, 0.0))
+        self.scaling: AxisScaling | None = None
+
+    def check(self, limits: HardLimits) -> None:
+        """The drive's torque limit (0x6072) just above the force limit; the limits
+        against what CST's objects then carry."""
+        self.scaling = self.settings.axis_scaling(self.od, limits.force)
+        limits.check(wire_of(self.scaling))
+
+    def drive(self, bus: can.BusABC, period_ns: int, wall_clock_ticks: bool) -> Cia402Drive:
+        assert self.scaling is not None, "check the limits first"
+        return Cia402Drive(bus, self.settings, period_ns, self.scaling, self.od)
+
+
+class Cia402Profile:
+    """`controller.drives.base.NodeProfile` of CiA 402 cyclic synchronous torque."""
+
+    name = PROFILE
+    c_cycle = False
+
+    def refuse(self, options: Any) -> None:
+        """Every option of the other profile applies here too (or is refused by it)."""
+
+    def setup(self, options: Any) -> Cia402Setup:
+        return Cia402Setup(settings_of(options))
+
+
+def settings_of(a: Any) -> Cia402Settings:
+    """The master's settings from the node's options (argparse dest names; the axis
+    configuration file's [drive] and [safety] merged in); ValueError for bad ones."""
+    if a.node_id is None:
+        raise ValueError("--drive cia402 needs --node-id N (or [drive] node_id in --config)")
+    scaling = None
+    given = [a.encoder is not None, a.rated_torque is not None, a.force_per_torque is not None]
+    if any(given):
+        if not all(given):
+            raise ValueError("the axis scaling needs all of [drive] encoder, rated_torque "
+                             "and force_per_torque (or none: the EDS's)")
+        scaling = AxisScaling(a.encoder, a.rated_torque, a.force_per_torque)
+
+    def ms(seconds: float, name: str) -> int:
+        value = round(seconds * 1e3)
+        if abs(seconds * 1e3 - value) > 1e-6:
+            raise ValueError(f"[safety] {name} = {seconds * 1e3:g} ms: CANopen heartbeats "
+                             "are whole milliseconds")
+        return value
+
+    return Cia402Settings(
+        a.node_id, Path(a.eds) if a.eds else None, a.master_id, scaling,
+        ms(a.drive_heartbeat, "drive_heartbeat"),
+        ms(a.drive_heartbeat_timeout, "drive_heartbeat_timeout"),
+        ms(a.master_heartbeat, "master_heartbeat"),
+        ms(a.master_heartbeat_timeout, "master_heartbeat_timeout"),
+        a.rpdo_timeout_cycles, fault_reset=bool(a.fault_reset), lockstep=a.lockstep,
+        lockstep_timeout_s=a.lockstep_timeout, torque_tolerance_n=a.torque_tolerance)
+
+
+NODE_PROFILE = Cia402Profile()
 
 
 @dataclass

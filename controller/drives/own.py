@@ -22,13 +22,14 @@ from __future__ import annotations
 
 import logging
 import time
+from typing import Any, ClassVar
 
 import can
 
 from controller.bus.own import dbc, frames, schedule
 from controller.bus.own.counters import TICK_MODULUS, Continuity, unwrap_tick
 from controller.bus.own.receiver import Receiver, RxStats
-from controller.drives.base import NodeState, Sample, WireRange
+from controller.drives.base import HardLimits, NodeState, Sample, WireRange
 from controller.runtime.timing import ClockMap, now_ns
 
 log = logging.getLogger("controller")
@@ -309,3 +310,37 @@ class OwnDrive:
         if frame.mode in (frames.Mode.SAFE_STOP, frames.Mode.FAULT):
             self.peer_fault = (f"the drive reports {frame.mode.name} (faults {frame.faults}) "
                                f"at the drive's 8-bit frame tick {frame.tick}")
+
+
+class OwnSetup:
+    """This project's frames: a fixed wire, no axis units to read, the node's options
+    need nothing more."""
+
+    wire = WIRE
+    scaling = None
+
+    def check(self, limits: HardLimits) -> None:
+        """The wire was checked when the limits were made."""
+
+    def drive(self, bus: can.BusABC, period_ns: int, wall_clock_ticks: bool) -> OwnDrive:
+        return OwnDrive(bus, period_ns, wall_clock_ticks)
+
+
+class OwnProfile:
+    """`controller.drives.base.NodeProfile` of this project's frames."""
+
+    name = PROFILE
+    c_cycle = True
+    #: The CiA 402 profile's options (argparse dest -> flag), refused here.
+    OTHERS: ClassVar[dict[str, str]] = {"node_id": "--node-id", "eds": "--eds"}
+
+    def refuse(self, options: Any) -> None:
+        for dest, flag in self.OTHERS.items():
+            if getattr(options, dest, None) is not None:
+                raise ValueError(f"{flag} is for --drive cia402 (this run uses {PROFILE})")
+
+    def setup(self, options: Any) -> OwnSetup:
+        return OwnSetup()
+
+
+NODE_PROFILE = OwnProfile()

@@ -194,9 +194,3 @@ def gc_paused() -> Iterator[None]:
             gc.enable()
         gc.unfreeze()
 
-
-def busy_wait(ns: int) -> None:
-    """Spin on the CPU for `ns` (an injected compute overrun: it keeps the CPU busy)."""
-    end = now_ns() + ns
-    while now_ns() < end:
-        pass

@@ -31,9 +31,11 @@ import logging
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
-from typing import Literal
+from typing import Any, ClassVar, Literal, NoReturn
 
 import can
 
@@ -495,3 +497,29 @@ class DriveNode:
         record stopped, else 0."""
         return 1 if self.drive.sto_events or self.end_reason or (
             self.record is not None and self.record.error) else 0
+
+
+class OwnEmulator:
+    """`plant_emulator.drives.EmulatorProfile` of this project's frames."""
+
+    name = "friction-hil"
+    #: Its options' defaults (dest -> value; None on the command line: not given).
+    DEFAULTS: ClassVar[dict[str, object]] = {"rate": 1000.0, "cmd_timeout_cycles": 10,
+                                             "spin_us": 200.0, "start_delay": 0.05}
+
+    def config(self, args: Any, plant: Callable[[], PlantParams],
+               usage: Callable[[str], NoReturn]) -> DriveConfig:
+        if args.duration is None:
+            usage("the following arguments are required: --duration")
+        for dest, default in self.DEFAULTS.items():
+            if getattr(args, dest) is None:
+                setattr(args, dest, default)
+        return DriveConfig(args.rate, args.duration, plant(), args.mode,
+                           args.cmd_timeout_cycles, args.spin_us, args.lockstep_timeout,
+                           args.start_delay, args.x0)
+
+    def node(self, cfg: DriveConfig) -> Callable[[can.BusABC], DriveNode]:
+        return partial(DriveNode, cfg=cfg)
+
+
+EMULATOR_PROFILE = OwnEmulator()

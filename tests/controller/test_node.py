@@ -9,8 +9,6 @@ import sys
 
 import pytest
 
-from controller.node import parse_overrun
-
 HEAVY = ("plant_emulator", "matplotlib", "scipy")
 PROBE = """
 import json, runpy, sys, time
@@ -53,13 +51,6 @@ def test_the_node_has_no_plant_options(argv: list[str], message: str) -> None:
                           "--task", "ramp", *argv], capture_output=True, text=True,
                          timeout=120, check=False)
     assert res.returncode == 2 and message in res.stderr, res.stderr
-
-
-def test_overrun_spec_parses_and_names_bad_input() -> None:
-    assert parse_overrun("120:6000") == (120, 6000)
-    for bad in ("120", "a:1", "1:2:3", "-1:100", "5:0"):
-        with pytest.raises(ValueError, match="overrun"):
-            parse_overrun(bad)
 
 
 # ------------------------------------------------------------ the node on a virtual bus

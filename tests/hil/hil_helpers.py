@@ -129,7 +129,7 @@ def explain_misses(out: Path, ticks: list[int] | tuple[int, ...], rate_hz: float
     per tick, in ms from its due instant t_k, when the drive woke, when the command of the
     tick came back (the drive's cmd_rx of the next row), the controller's receive and
     send, and the sentinels' gaps within [t_k - P, t_k + 2 P]."""
-    from controller.bench.hil import read_record
+    from controller.bench.hil_results import read_record
     from controller.bench.stall_sentinel import read_gaps
 
     drive = read_record(out / "drive.csv")

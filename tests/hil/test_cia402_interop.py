@@ -16,7 +16,8 @@ from pathlib import Path
 import canopen
 from hil_helpers import REPORT, read_log
 
-from controller.bench.hil import Session, read_record
+from controller.bench.hil_results import read_record
+from controller.bench.processes import Session
 from controller.bus.canopen import cia402, cob, eds
 from controller.bus.canopen.cia402 import State, state_of
 from plant_emulator.drives.cia402.device import RECORD_COLUMNS

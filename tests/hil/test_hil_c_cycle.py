@@ -15,7 +15,8 @@ import pytest
 from hil_helpers import REPORT, bitwise_equal, differing_columns, read_log, scenario
 
 from controller.bench.fault_injector import LIVE_FAULTS, read_sent
-from controller.bench.hil import HilConfig, run_hil
+from controller.bench.hil import run_hil
+from controller.bench.profiles import HilConfig
 from controller.bus.own import frames
 from controller.fixed.c_step import build
 from controller.node import Limits

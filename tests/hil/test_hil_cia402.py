@@ -35,7 +35,10 @@ from hil_helpers import (
 )
 
 from controller.bench.fault_injector import read_sent
-from controller.bench.hil import HilConfig, HilError, Session, offline_replay, run_hil
+from controller.bench.hil import run_hil
+from controller.bench.hil_results import offline_replay
+from controller.bench.processes import HilError, Session
+from controller.bench.profiles import HilConfig
 from controller.bus.canopen import cia402, cob
 from controller.bus.canopen.cia402 import State
 from controller.drives.canopen_setup import Cia402Settings
@@ -245,7 +248,7 @@ def _check_reaction(m: Master, summary: dict, states: list, code: int) -> None:
 
 
 def _torque_after_fault(out: Path) -> np.ndarray:
-    from controller.bench.hil import read_record
+    from controller.bench.hil_results import read_record
 
     d = read_record(out / "drive.csv")
     faulted = np.flatnonzero(d["mode"] == 3)  # frames.Mode.FAULT

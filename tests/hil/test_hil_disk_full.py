@@ -16,7 +16,7 @@ import json
 import can
 import pytest
 
-from controller.cli.hil import main_hil
+from controller.cli.main import main
 from tests.disk_full import small_disk
 
 #: A frame of every cycle, per profile: FEEDBACK, SYNC.
@@ -33,7 +33,7 @@ def test_a_full_disk_under_the_frame_log_ends_the_run_named_and_the_log_reads_ba
     out = tmp_path / "hil"
     with small_disk(tmp_path / "disk", "256k") as disk:
         blf = disk / "frames.blf"
-        rc = main_hil(["--task", "sine", "--controller", "pid", "--duration", "120",
+        rc = main(["hil", "--task", "sine", "--controller", "pid", "--duration", "120",
                        "--rate", "1000", "--mode", "lockstep", "--transport",
                        hil_env.transport, "--drive", drive, "--out", str(out),
                        "--frame-log", str(blf), "--no-plot"])

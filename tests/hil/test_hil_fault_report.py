@@ -10,7 +10,7 @@ import re
 
 import pytest
 
-from controller.cli.hil import main_hil
+from controller.cli.main import main
 
 #: What follows a latched fault, per drive profile (controller.drives.*.rearm_hint).
 AFTER_FAULT = {"friction-hil": "until re-armed (SIGUSR1)", "cia402": "the session ends"}
@@ -24,7 +24,7 @@ def test_a_faulted_run_says_when_and_gives_the_figures_up_to_the_fault(
     stuck (about 14 s on udp-loopback per profile)."""
     out = tmp_path / "hil"
     rate = hil_env.rate_hz
-    rc = main_hil(["--task", "ramp", "--duration", "2", "--rate", repr(rate), "--mode",
+    rc = main(["hil", "--task", "ramp", "--duration", "2", "--rate", repr(rate), "--mode",
                    "lockstep", "--transport", hil_env.transport, "--force-limit", "0.2",
                    "--drive", drive, "--out", str(out), *hil_env.rt_args()])
     text = capsys.readouterr().out

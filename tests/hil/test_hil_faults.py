@@ -32,7 +32,8 @@ from controller.bench.fault_injector import (
     truncate,
     unknown_id_frame,
 )
-from controller.bench.hil import Session, read_record
+from controller.bench.hil_results import read_record
+from controller.bench.processes import Session
 from controller.bus.own import dbc, frames
 
 WIRE_025 = frames.from_raw(dbc.signal_format("FORCE_CMD", "Force"),

@@ -14,9 +14,11 @@ import pytest
 from hil_helpers import REPORT, ControllerKiller, alive_pids_mentioning, bitwise_equal, scenario
 
 from controller.bench.closed_loop import TRACE_COLUMNS, WIRE_COLUMNS, WireModel, run_closed_loop
-from controller.bench.hil import HilConfig, HilError, Session, run_hil
+from controller.bench.hil import run_hil
+from controller.bench.processes import HilError, Session
+from controller.bench.profiles import HilConfig
 from controller.bus.own import frames
-from controller.cli.hil import main_hil
+from controller.cli.main import main
 from controller.law.pid import PID
 from controller.law.reference import Reference, task
 from plant_emulator.plant.stepper import Plant
@@ -83,10 +85,10 @@ def test_a_frame_logger_that_cannot_finish_is_a_clear_error(hil_env, tmp_path) -
 
 
 def test_cli_reports_bad_arguments(capsys) -> None:
-    assert main_hil(["--task", "ramp", "--duration", "1", "--x-min", "1", "--x-max", "0"]) == 2
+    assert main(["hil", "--task", "ramp", "--duration", "1", "--x-min", "1", "--x-max", "0"]) == 2
     err = capsys.readouterr().err
     assert "x_min 1.0 m must be below x_max 0.0 m" in err and "Limits(" not in err
-    assert main_hil(["--task", "nope", "--duration", "1"]) == 2
+    assert main(["hil", "--task", "nope", "--duration", "1"]) == 2
 
 
 @pytest.mark.parametrize("value", [0.0, 1e-7, -0.3, 1.23456789, 3.999999, -4.2, 5.0])

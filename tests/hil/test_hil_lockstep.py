@@ -10,7 +10,9 @@ import pytest
 from hil_helpers import REPORT, differing_columns, missing_from_log, read_log, scenario
 
 from controller.bench.fault_injector import LIVE_FAULTS, read_sent
-from controller.bench.hil import HilConfig, offline_replay, run_hil
+from controller.bench.hil import run_hil
+from controller.bench.hil_results import offline_replay
+from controller.bench.profiles import HilConfig
 from controller.bus.own import frames
 from controller.law.registry import CONTROLLERS
 from controller.node import Limits

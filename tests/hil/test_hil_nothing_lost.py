@@ -17,7 +17,7 @@ from fakes import FakeDrive
 from hil_helpers import REPORT, alive_pids_mentioning, read_log
 
 from controller.bench.fault_injector import Injector, feedback
-from controller.bench.hil import Session
+from controller.bench.processes import Session
 from controller.bus.own import frames
 from controller.runtime.records import read_json
 

@@ -1,4 +1,4 @@
-"""Real-time HIL, through the CLI entry (`main_hil`): outputs, deadline budget, absolute
+"""Real-time HIL, through the CLI (`main(["hil", ...])`): outputs, deadline budget, absolute
 schedule, and tracking against the offline bench.
 
 One run: ramp task, static compensator, 1000 cycles at the suite's rate (25 Hz in the
@@ -42,13 +42,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hil_helpers import REPORT, differing_columns, explain_misses, read_log, scenario
+from overrun_node import with_overrun
 from scipy import signal
 
 from controller.bench.closed_loop import Trace, WireModel
-from controller.bench.hil import offline_replay, read_record
+from controller.bench.hil_results import offline_replay, read_record
 from controller.bench.metrics import second_half, summarize
 from controller.bus.own.dbc import signal_format
-from controller.cli.hil import main_hil
+from controller.cli.main import main
 from controller.law.params import ControllerParams
 from controller.runtime import realtime
 
@@ -71,7 +72,7 @@ def run(hil_env, tmp_path_factory) -> dict:
             "--rate", repr(hil_env.rate_hz), "--mode", "realtime", "--transport",
             hil_env.transport, "--out", str(out), "--json", "--stale-cycles", "10",
             "--sentinel", *hil_env.rt_args()]
-    assert main_hil(argv) == 0
+    assert main(["hil", *argv]) == 0
     summary = json.loads((out / "summary.json").read_text())
     s = scenario("--task", "ramp", "--controller", "static", "--duration", repr(duration),
                  "--rate", repr(hil_env.rate_hz))
@@ -139,9 +140,10 @@ def overrun(hil_env, tmp_path_factory) -> dict:
     argv = ["--task", "ramp", "--controller", "static", "--duration",
             repr(OVERRUN_CYCLES / hil_env.rate_hz), "--rate", repr(hil_env.rate_hz), "--mode",
             "realtime", "--transport", hil_env.transport, "--out", str(out),
-            "--no-plot", "--overrun", f"{OVERRUN_TICK}:{us}"]
-    with contextlib.redirect_stdout(io.StringIO()) as printed:
-        assert main_hil(argv) == 0
+            "--no-plot"]
+    with with_overrun(OVERRUN_TICK, us), \
+            contextlib.redirect_stdout(io.StringIO()) as printed:
+        assert main(["hil", *argv]) == 0
     return {"summary": json.loads((out / "summary.json").read_text()), "us": us,
             "controller": read_record(out / "controller.csv"), "printed": printed.getvalue()}
 
@@ -319,7 +321,7 @@ def test_a_fault_in_a_platform_stall_is_named_with_it(hil_env, tmp_path) -> None
             "--rate", repr(rate), "--transport", hil_env.transport, "--out", str(out),
             "--no-plot", *hil_env.rt_args()]
     with contextlib.redirect_stdout(io.StringIO()) as printed:
-        rc = main_hil(argv)
+        rc = main(["hil", *argv])
     hog.join(30)
     text = printed.getvalue()
     rt = json.loads((out / "summary.json").read_text())["realtime"]

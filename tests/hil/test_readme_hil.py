@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from controller.bench.hil import Session
+from controller.bench.processes import Session
 from tests.readme_commands import argv, bench_argv, make_lines, readme_commands, shortened
 
 REPO = Path(__file__).resolve().parents[2]

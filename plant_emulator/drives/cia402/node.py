@@ -28,10 +28,11 @@ import logging
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import can
 
@@ -51,6 +52,7 @@ from plant_emulator.drives.cia402.device import (
 from plant_emulator.drives.cia402.objects import PdoChannel
 from plant_emulator.drives.cia402.slave import EmcyEvent, NmtEvent
 from plant_emulator.drives.own import DriveSummary, StoEvent, record_failed
+from plant_emulator.plant.params import PlantParams
 
 log = logging.getLogger("drive")
 
@@ -159,7 +161,6 @@ class Cia402Node:
         self.handlers: dict[int, Any] = {}
         self.own: set[int] = set()
         self.version = -1
-        self.stop_requested = False  # set from another thread (tests): end the loop
         self.recv_failing_since: int | None = None  # first of consecutive recv errors
         self.recv_error = ""
 
@@ -346,8 +347,6 @@ class Cia402Node:
 
     def _end(self, now: int) -> str:
         d = self.drive
-        if self.stop_requested:
-            return "stop requested"
         if self.cfg.session_exit and d.session_ended and not d.ramp_active \
                 and not d.free_running:
             return "the master ended the session (NMT)"
@@ -506,3 +505,48 @@ class _NullBus:
 
     def recv(self, timeout: float | None = None) -> None:
         return None
+
+
+class Cia402Emulator:
+    """`plant_emulator.drives.EmulatorProfile` of a CiA 402 drive."""
+
+    name = "cia402"
+
+    def config(self, args: Any, plant: Callable[[], PlantParams],
+               usage: Callable[[str], NoReturn]) -> Cia402Config:
+        if args.node_id is None:
+            raise ValueError("--drive cia402 needs --node-id (1..127)")
+        if args.eds is not None and not args.eds.is_file():
+            raise ValueError(f"EDS file {args.eds} not found")
+        return Cia402Config(args.node_id, args.eds, plant(), args.mode, args.duration,
+                            args.lockstep_timeout, 30.0 if args.idle_exit is None
+                            else args.idle_exit, session_exit=bool(args.exit_on_session_end),
+                            x0=args.x0)
+
+    def node(self, cfg: Cia402Config) -> Callable[[can.BusABC], Cia402Node]:
+        logging.getLogger("canopen").setLevel(logging.WARNING)  # its per-SDO info lines
+        od = load_eds(cfg)
+        return partial(Cia402Node, cfg=cfg, od=od)
+
+
+def load_eds(cfg: Cia402Config) -> Any:  # -> canopen.ObjectDictionary
+    """The EDS parsed, with the objects the emulated drive needs (ValueError if not)."""
+    try:
+        od = eds.load_od(cfg.eds, cfg.node_id)
+    except Exception as exc:  # canopen raises many kinds on a broken file
+        raise ValueError(f"cannot read EDS {cfg.eds or eds.eds_path()}: {exc}") from exc
+    needed = (eds.CONTROLWORD, eds.STATUSWORD, eds.TARGET_TORQUE, eds.MODES,
+              eds.INTERPOLATION_PERIOD, eds.CYCLE_PERIOD, eds.SYNC_COB_ID, eds.EMCY_COB_ID,
+              eds.HEARTBEAT_CONSUMER, eds.HEARTBEAT_PRODUCER, eds.INCREMENTS_PER_M,
+              eds.FORCE_PER_TORQUE, eds.RATED_TORQUE, eds.MAX_TORQUE,
+              eds.QUICK_STOP_OPTION, eds.FAULT_REACTION_OPTION,
+              eds.QUICK_STOP_DECELERATION, eds.RPDO_TIMEOUT_PERIODS, eds.SYNC_LOSS_PERIODS,
+              eds.STANDSTILL_WINDOW, eds.SYNC_OVERFLOW, eds.RPDO_COM, eds.TPDO_COM)
+    missing = [f"0x{i:04X}" for i in needed if i not in od]
+    if missing:
+        raise ValueError(f"EDS {cfg.eds or eds.eds_path()} lacks objects the emulated drive "
+                         f"needs: {', '.join(missing)}")
+    return od
+
+
+EMULATOR_PROFILE = Cia402Emulator()

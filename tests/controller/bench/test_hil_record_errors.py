@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from controller.bench.hil import record_errors
+from controller.bench.processes import record_errors
 from controller.runtime.records import write_json
 
 

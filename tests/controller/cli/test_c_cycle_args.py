@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from controller.bench.hil import HilConfig
+from controller.bench.profiles import HilConfig
 from controller.cli.nodes import main as node_main
 from controller.node import Limits
 from tests.controller.cli.test_inputs import _fails
@@ -57,7 +57,7 @@ def test_hil_refuses_c_cycle_outside_its_combination(capsys: pytest.CaptureFixtu
 
 
 def test_hil_passes_c_cycle_to_the_controller() -> None:
-    from controller.bench.hil import controller_args
+    from controller.bench.profiles import controller_args
     from tests.hil.hil_helpers import scenario
 
     s = scenario("--task", "step", *FIXED, "--duration", "0.1")

@@ -16,7 +16,6 @@ from controller.runtime import timing
 from controller.runtime.timing import (
     ClockMap,
     Schedule,
-    busy_wait,
     gc_paused,
     latency_stats,
     now_ns,
@@ -69,12 +68,6 @@ def test_latency_stats_in_us_ignoring_nan_and_empty() -> None:
     assert (st_.n, st_.p50, st_.max, st_.mean) == (3, 2.0, 3.0, 2.0)
     empty = latency_stats([])
     assert empty.n == 0 and math.isnan(empty.p99)
-
-
-def test_busy_wait_holds_the_cpu_at_least_that_long() -> None:
-    t = now_ns()
-    busy_wait(2_000_000)
-    assert now_ns() - t >= 2_000_000
 
 
 def test_gc_paused_disables_and_restores_collection() -> None:

@@ -12,6 +12,7 @@ import threading
 import time
 import uuid
 from pathlib import Path
+from typing import NoReturn
 
 import can
 import canopen
@@ -27,6 +28,7 @@ from plant_emulator.drives.cia402.device import RECORD_COLUMNS, Cia402Config, St
 from plant_emulator.drives.cia402.node import Cia402Node, Cia402Summary, SyncStats
 from plant_emulator.drives.own import RECORD_COLUMNS as FRICTION_HIL_COLUMNS
 from plant_emulator.drives.own import DriveSummary
+from plant_emulator.plant.params import PlantParams
 from plant_emulator.plant.stepper import Plant, PlantState
 
 NID = 5
@@ -38,6 +40,15 @@ COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
 TIMING = ("wake_ns", "lateness_ns", "fb_tx_ns", "compute_ns", "cmd_rx_ns")
 
 
+class StoppableNode(Cia402Node):
+    """The drive node that a test ends from another thread (`stop_requested`)."""
+
+    stop_requested = False
+
+    def _end(self, now: int) -> str:
+        return "stop requested" if self.stop_requested else super()._end(now)
+
+
 class Rig:
     """The drive node in a thread on a fresh virtual channel, and the master's side."""
 
@@ -47,7 +58,7 @@ class Rig:
         self.dbus = can.Bus(**settings)  # type: ignore[arg-type]
         self.bus = can.Bus(**settings)  # type: ignore[arg-type]
         kw = {"mode": "lockstep", "session_exit": False, "idle_exit": 60.0, **cfg}
-        self.node = Cia402Node(self.dbus, Cia402Config(NID, **kw))  # type: ignore[arg-type]
+        self.node = StoppableNode(self.dbus, Cia402Config(NID, **kw))  # type: ignore[arg-type]
         if tmp is not None:
             self.node.open_record(tmp / "drive.csv")
         self.reader = can.BufferedReader()
@@ -743,8 +754,8 @@ def test_a_malformed_datagram_is_counted_and_the_drive_serves_on() -> None:
     answers an SDO read after it. (The test's raw client sees the datagram too.)"""
     settings = udp_settings()
     dbus, bus = can.Bus(**settings), can.Bus(**settings)  # type: ignore[arg-type]
-    node = Cia402Node(dbus, Cia402Config(NID, mode="lockstep", session_exit=False,
-                                         idle_exit=10.0))
+    node = StoppableNode(dbus, Cia402Config(NID, mode="lockstep", session_exit=False,
+                                            idle_exit=10.0))
     thread = threading.Thread(target=node.run, kwargs={"gc_pause": False}, daemon=True)
     thread.start()
 
@@ -808,15 +819,25 @@ def test_supervision_objects_are_locked_in_operation_enabled(
 # ------------------------------------------------------------------ staying on the bus (issue 15)
 
 
+def command_line_config(*argv: str) -> Cia402Config:
+    """The drive's configuration as ``python -m plant_emulator ARGV`` makes it."""
+    from plant_emulator.__main__ import build_parser
+    from plant_emulator.drives import emulator_profile
+
+    def usage(message: str) -> NoReturn:
+        raise AssertionError(message)
+
+    args = build_parser().parse_args(list(argv))
+    return emulator_profile(args.drive).config(args, PlantParams, usage)
+
+
 def test_by_default_the_drive_stays_on_the_bus_through_nmt_like_a_real_one(
         tmp_path: Path) -> None:
     """Issue 15 item 8. Before, the drive left the bus when a master that had enabled it
     said NMT stop or reset node. Now (the command line's default) it stays: STOPPED
     answers heartbeats and obeys NMT start, reset node boots it again with its defaults,
     reset communication too, and a second master session enables it again."""
-    from plant_emulator.__main__ import _cia402, build_parser
-
-    cfg = _cia402(build_parser().parse_args(["--drive", "cia402", "--node-id", str(NID)]))
+    cfg = command_line_config("--drive", "cia402", "--node-id", str(NID))
     assert cfg.session_exit is False
     rig = Rig(tmp_path, session_exit=cfg.session_exit)
     hb = cob.heartbeat_id(NID)
@@ -854,12 +875,10 @@ def test_by_default_the_drive_stays_on_the_bus_through_nmt_like_a_real_one(
 
 
 def test_the_harness_option_ends_the_drive_with_the_session() -> None:
-    """``--exit-on-session-end`` (what controller.bench.hil passes): NMT stop after
-    OPERATION ENABLED ends the node."""
-    from plant_emulator.__main__ import _cia402, build_parser
-
-    cfg = _cia402(build_parser().parse_args(["--drive", "cia402", "--node-id", str(NID),
-                                             "--exit-on-session-end"]))
+    """``--exit-on-session-end`` (what the harness passes, controller.bench.profiles): NMT
+    stop after OPERATION ENABLED ends the node."""
+    cfg = command_line_config("--drive", "cia402", "--node-id", str(NID),
+                              "--exit-on-session-end")
     assert cfg.session_exit is True
     r = Rig(None, session_exit=True)
     r.walk()
