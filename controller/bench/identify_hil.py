@@ -74,11 +74,9 @@ def run_identify_hil(plan: Plan, plant: PlantParams, profile: str, mode: str, ou
         cfg = hil_config(plan, plant, profile, mode, transport, inject)
     except ValueError as exc:
         raise IdentifyHilError(str(exc)) from None
-    if profile == "cia402":
-        encoder = cfg.scaling.metres_per_increment
-        delay = 1
-    else:
-        encoder, delay = OWN_POSITION_LSB, 0
+    scaling = cfg.scaling  # None: this project's frames, a fixed position LSB
+    encoder = scaling.metres_per_increment if scaling is not None else OWN_POSITION_LSB
+    delay = cfg.profile.command_delay
     try:
         result = run_hil(cfg, out / "hil", notice=lambda m: None)
     except HilStartError as exc:  # nothing moved

@@ -23,6 +23,7 @@ from controller.bus.canopen.cia402 import AxisScaling
 from controller.bus.canopen.eds import cst_schedule
 from controller.bus.own.schedule import MAX_LOOP_RATE_HZ, PeriodicFrame, hil_schedule
 from controller.bus.transport import TransportKind
+from controller.drives.base import DEFAULT_PROFILE
 from controller.drives.canopen_setup import Cia402Settings
 from controller.drives.cia402 import wire_of
 from controller.node import RESYNC_PERIODS, Limits
@@ -32,7 +33,6 @@ from controller.runtime.timing import LOCKSTEP_WINDOW_S
 HilMode = Literal["realtime", "lockstep"]
 DriveProfile = Literal["friction-hil", "cia402"]
 Schedule = tuple[PeriodicFrame, ...]
-C_CYCLE_PROFILE = "friction-hil"  # the profile whose frames the firmware's C layer speaks
 
 
 @dataclass(frozen=True)
@@ -60,7 +60,7 @@ class HilConfig:
     sentinel: bool = True  # real time: stall sentinels attribute misses (root; they cost)
     startup_timeout: float = STARTUP_S  # s for a node to be ready (at least; `Session`)
     lockstep_timeout: float = LOCKSTEP_WINDOW_S  # lockstep: every node's wall-clock window
-    drive: DriveProfile = "friction-hil"  # the profile both nodes speak
+    drive: DriveProfile = DEFAULT_PROFILE  # the profile both nodes speak
     node_id: int = 5  # cia402: the emulated drive's node id
     node_command: str = "run"  # the controller node's subcommand (or "identify")
     node_args: tuple[str, ...] = ()  # extra options of that subcommand
@@ -76,7 +76,7 @@ class HilConfig:
                              f"{self.rt_priority!r}")
         if self.c_cycle:
             s = self.scenario
-            for ok, need in ((self.profile.c_cycle, f"--drive {C_CYCLE_PROFILE}"),
+            for ok, need in ((self.profile.c_cycle, f"--drive {c_cycle_profiles()}"),
                              (self.mode == "lockstep", "--mode lockstep"),
                              (s.controller == "adaptive" and s.arith == "fixed",
                               "--controller adaptive --arith fixed"),
@@ -195,6 +195,7 @@ class HarnessProfile:
     #: What the drive's log says once it went to its safe stop.
     safe_stop_marker: str = "SAFE TORQUE OFF"
     c_cycle: bool = True  # the firmware's C frame layer speaks this profile
+    command_delay: int = 0  # periods from a feedback to the command answering it applied
 
     def check(self, cfg: HilConfig) -> None:
         """The profile's own checks of a run (ValueError naming the option)."""
@@ -240,6 +241,7 @@ class Cia402Harness(HarnessProfile):
     controller_ends_session: bool = True  # its NMT pre-operational ends the drive's run
     safe_stop_marker: str = "FAULT REACTION"
     c_cycle: bool = False
+    command_delay: int = 1  # the RPDO after SYNC k takes effect at SYNC k+1
 
     def check(self, cfg: HilConfig) -> None:
         if not 1 <= cfg.node_id <= 126:
@@ -277,6 +279,11 @@ class Cia402Harness(HarnessProfile):
         """The EDS's axis units (reads the EDS)."""
         settings = Cia402Settings(cfg.node_id)
         return settings.axis_scaling(settings.object_dictionary(), cfg.limits.force)
+
+
+def c_cycle_profiles() -> str:
+    """The profiles whose frames the firmware's C frame layer speaks ("a or b")."""
+    return " or ".join(name for name, p in PROFILES.items() if p.c_cycle)
 
 
 #: Drive profile -> what the harness does for it.

@@ -11,7 +11,7 @@ import numpy as np
 from controller.bench.closed_loop import Trace
 from controller.bench.hil import run_hil
 from controller.bench.processes import LOG_FILE, HilError, HilStartError
-from controller.bench.profiles import HilConfig
+from controller.bench.profiles import PROFILES, HilConfig
 from controller.bench.summary import FaultsInfo, HilSummary
 from controller.bus.transport import TransportError
 from controller.cli.args import check_out_dir
@@ -24,6 +24,7 @@ from controller.cli.errors import (
 )
 from controller.cli.progress import add_progress_argument, progress_for
 from controller.cli.scenario_args import add_scenario_arguments, scenario_from_args
+from controller.drives.base import DEFAULT_PROFILE
 from controller.node import Limits
 from controller.runtime.realtime import DEFAULT_PRIORITY, parse_priority
 from controller.runtime.records import OutputError, check_writable, json_text
@@ -32,7 +33,7 @@ from controller.runtime.records import OutputError, check_writable, json_text
 def add_hil_arguments(p: argparse.ArgumentParser) -> None:
     add_scenario_arguments(p)
     g = p.add_argument_group("HIL")
-    g.add_argument("--drive", choices=("friction-hil", "cia402"), default="friction-hil",
+    g.add_argument("--drive", choices=tuple(PROFILES), default=DEFAULT_PROFILE,
                    help="the profile both nodes speak: friction-hil (this project's DBC "
                         "frames) or cia402 (CANopen CiA 402 cyclic synchronous torque: the "
                         "emulator is a CiA 402 drive, the controller its master)")
