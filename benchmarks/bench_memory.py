@@ -131,10 +131,11 @@ def run_profile(profile: str, args: argparse.Namespace, out: Path
     with Session(out, args.transport) as sess:
         budget = sess.startup_budget()
         rt = ["--rt-priority", str(args.rt_priority)] if args.rt_priority else []
-        d_cmd = [*drive_args(cfg, budget), *rt, "--log", str(out / "drive.csv"),
-                 "--summary", str(out / "drive.json")]
-        c_cmd = [*controller_args(cfg, budget), *rt, "--log", str(out / "controller.csv"),
-                 "--summary", str(out / "controller.json")]
+        d_cmd = [*drive_args(cfg, out / "drive.options.json", budget), *rt, "--log",
+                 str(out / "drive.csv"), "--summary", str(out / "drive.json")]
+        c_cmd = [*controller_args(cfg, out / "controller.options.json", budget), *rt,
+                 "--log", str(out / "controller.csv"), "--summary",
+                 str(out / "controller.json")]
         if profile == "cia402":  # the slave is up before the master resets it
             drive = sess.spawn("drive", d_cmd)
             ctrl = sess.spawn("controller", c_cmd)

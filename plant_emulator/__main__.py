@@ -14,11 +14,13 @@ profiles (``--drive``):
         --channel can0 [--eds FILE] [--mode realtime|lockstep] [--duration S] \\
         [--idle-exit S] [--exit-on-session-end] [--log record.csv] [--summary drive.json]
 
-Options of one profile given to the other are refused (`plant_emulator.drives`: the
-profiles, each set up by its module, and the options only it takes). Exit code 0 after
-the run (also when stopped by SIGTERM / SIGINT; the record is still written), 1 if it
-ran but went to safe torque off (friction-hil) or ran a fault reaction (cia402), 2 for
-bad arguments or a bus that cannot be opened. SIGUSR1 re-arms after a safe torque off
+``--config-json FILE``: the options as one strict JSON document (what the HIL harness
+writes, `controller.runtime.node_options`). Options of one profile given to the other
+are refused (`plant_emulator.drives`: the profiles, each set up by its module, and the
+options only it takes). Exit code 0 after the run (also when stopped by SIGTERM /
+SIGINT; the record is still written), 1 if it ran but went to safe torque off
+(friction-hil) or ran a fault reaction (cia402), 2 for bad arguments or a bus that
+cannot be opened. SIGUSR1 re-arms after a safe torque off
 (friction-hil) or acts as the drive's fault reset input (cia402).
 """
 
@@ -32,6 +34,7 @@ from pathlib import Path
 
 from controller.bus.options import add_bus_arguments, bus_from_args
 from controller.bus.transport import TransportError
+from controller.runtime.node_options import add_config_json_argument
 from controller.runtime.overrides import OverrideError, apply_overrides
 from controller.runtime.process import run_node
 from controller.runtime.realtime import DEFAULT_PRIORITY, parse_priority
@@ -60,6 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--drive", choices=tuple(PROFILES), default=DEFAULT_PROFILE,
                    help="drive profile: friction-hil (this project's DBC frames, default) or "
                         "cia402 (CANopen CiA 402, cyclic synchronous torque)")
+    add_config_json_argument(p)
     add_bus_arguments(p)
     p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime",
                    help="realtime: keep the tick schedule, hold the last command on a miss; "

@@ -16,7 +16,8 @@ writes into DIR:
   turnaround / compute / wake-up lateness percentiles, frames lost and rejected per
   node, CPU per node and bus load,
 - ``drive.csv`` / ``controller.csv`` / ``*.json`` / ``*.log``: each node's own record,
-  summary and log.
+  summary and log; ``drive.options.json`` / ``controller.options.json``: the options
+  each node was started with (``--config-json``, `controller.runtime.node_options`).
 
 `offline_replay` runs the offline bench with the CAN wire model and the drive's record of
 which command it applied, which reproduces a run bit for bit (a lockstep run needs no
@@ -61,6 +62,8 @@ from controller.runtime import realtime
 from controller.runtime.records import write_json
 
 INJECTED_FILE = "injected.csv"
+#: The nodes' options (``--config-json``, `controller.runtime.node_options`).
+CONTROLLER_OPTIONS, DRIVE_OPTIONS = "controller.options.json", "drive.options.json"
 
 
 def sentinel_plan(cfg: HilConfig) -> tuple[list[int], str]:
@@ -87,7 +90,7 @@ def sentinel_plan(cfg: HilConfig) -> tuple[list[int], str]:
 RUN_FILES = ("frames.blf", "timing.csv", "trace.csv", "trace.png", "summary.json",
              "bus.conf", "drive.csv", "controller.csv", "*.csv.part", "drive.json",
              "controller.json", "logger.json", "*.log", INJECTED_FILE, "sentinel-cpu*.csv",
-             "sentinel-cpu*.json", ".*.ready")
+             "sentinel-cpu*.json", ".*.ready", "*.options.json")
 SUPERVISE_S = 0.1  # the harness looks at every child this often (a death is seen in 0.1 s)
 DRIVE_END_GRACE_S = 10.0  # after the controller's last tick, for the drive to finish
 
@@ -271,10 +274,10 @@ def _run_nodes(cfg: HilConfig, out: Path, notice: Callable[[str], object],
                        bus=False)
         budget = sess.startup_budget()
         commands = {
-            "drive": [*drive_args(cfg, budget), *pin_d, "--log", str(out / "drive.csv"),
-                      "--summary", str(out / "drive.json")],
-            "controller": [*controller_args(cfg, budget), *pin_c, "--log",
-                           str(out / "controller.csv"), "--summary",
+            "drive": [*drive_args(cfg, out / DRIVE_OPTIONS, budget), *pin_d, "--log",
+                      str(out / "drive.csv"), "--summary", str(out / "drive.json")],
+            "controller": [*controller_args(cfg, out / CONTROLLER_OPTIONS, budget), *pin_c,
+                           "--log", str(out / "controller.csv"), "--summary",
                            str(out / "controller.json")]}
         if cfg.inject:  # before the own drive: it starts at the first FEEDBACK
             faults = [a for kind in cfg.inject for a in ("--fault", kind)]

@@ -3,7 +3,9 @@ profile: one `HarnessProfile` per profile in `PROFILES` (name -> profile), the
 harness' side of the seam `controller.drives` has in the controller node and
 `plant_emulator.drives` in the emulated drive.
 
-A profile says which nodes start in which order, the arguments each node gets, what
+Each node gets its options as one strict JSON document (``--config-json``,
+`controller.runtime.node_options`): `controller_options`, `drive_options`. A profile
+says which nodes start in which order, the options each node gets, what
 the drive prints when it goes to its safe stop, the bus schedule (for the bus load),
 its own checks of a configuration and the fault classes a live injector may send. A
 new profile is one module on each node's side and one `HarnessProfile` here.
@@ -14,6 +16,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 from controller.bench.fault_injector import CIA402_FAULTS
@@ -28,6 +31,7 @@ from controller.drives.canopen_setup import Cia402Settings
 from controller.drives.cia402 import wire_of
 from controller.node import RESYNC_PERIODS, Limits
 from controller.runtime import realtime
+from controller.runtime.node_options import write_options
 from controller.runtime.timing import LOCKSTEP_WINDOW_S
 
 HilMode = Literal["realtime", "lockstep"]
@@ -63,7 +67,7 @@ class HilConfig:
     drive: DriveProfile = DEFAULT_PROFILE  # the profile both nodes speak
     node_id: int = 5  # cia402: the emulated drive's node id
     node_command: str = "run"  # the controller node's subcommand (or "identify")
-    node_args: tuple[str, ...] = ()  # extra options of that subcommand
+    node_args: tuple[str, ...] = ()  # extra flags of that subcommand (after the document)
     c_cycle: bool = False  # the controller runs the C frame layer (run --c-cycle)
 
     def __post_init__(self) -> None:
@@ -128,24 +132,19 @@ class HilConfig:
         return 120.0 + 3.0 * self.scenario.duration + 0.05 * self.scenario.n_steps
 
 
-def override_args(s: Scenario, scope: str) -> list[str]:
-    """``--set SCOPE.NAME=VALUE`` options of the scenario's overrides in one scope."""
-    args = []
-    for key, value in s.overrides.items():
-        if key.split(".")[0] == scope:
-            args += ["--set", f"{key}={value!r}" if not isinstance(value, str)
-                     else f"{key}={value}"]
-    return args
+def override_items(s: Scenario, scope: str) -> list[str]:
+    """``SCOPE.NAME=VALUE`` (``--set``) items of the scenario's overrides in one scope."""
+    return [f"{key}={value!r}" if not isinstance(value, str) else f"{key}={value}"
+            for key, value in s.overrides.items() if key.split(".")[0] == scope]
 
 
-def control_args(s: Scenario) -> list[str]:
-    """Command-line options that rebuild the scenario's control law exactly (floats as
-    repr): what ``python -m controller run`` is given."""
-    args = ["--task", s.task, "--controller", s.controller, "--duration", repr(s.duration),
-            "--rate", repr(s.rate_hz), "--arith", s.arith]
-    for tone in s.pe:
-        args += ["--pe", f"{tone.amplitude!r}@{tone.hz!r}@{tone.phase!r}"]
-    return args + override_args(s, "controller")
+def control_options(s: Scenario) -> dict[str, object]:
+    """The options that rebuild the scenario's control law exactly: what
+    ``python -m controller run`` is given."""
+    return {"task": s.task, "controller": s.controller, "duration": s.duration,
+            "rate": s.rate_hz, "arith": s.arith,
+            "pe": [f"{tone.amplitude!r}@{tone.hz!r}@{tone.phase!r}" for tone in s.pe],
+            "overrides": override_items(s, "controller")}
 
 
 def idle_exit_s(cfg: HilConfig, startup_s: float | None = None) -> float:
@@ -156,28 +155,39 @@ def idle_exit_s(cfg: HilConfig, startup_s: float | None = None) -> float:
     return (cfg.startup_timeout if startup_s is None else startup_s) + cfg.lockstep_timeout
 
 
-def controller_args(cfg: HilConfig, startup_s: float | None = None) -> list[str]:
-    """The controller node's command line (``-m controller run ...``)."""
-    s = cfg.scenario
+def controller_options(cfg: HilConfig, startup_s: float | None = None) -> dict[str, object]:
+    """The controller node's options (``python -m controller run``, argparse names)."""
     lim = cfg.limits
-    idle = idle_exit_s(cfg, startup_s)
-    args = ["-m", "controller", cfg.node_command, *control_args(s), *cfg.node_args,
-            "--stale-cycles",
-            str(cfg.stale_cycles), "--force-limit", repr(lim.force), "--x-min", repr(lim.x_min),
-            "--x-max", repr(lim.x_max), "--v-max", repr(lim.v_max), "--idle-exit", repr(idle)]
+    options: dict[str, object] = {
+        **control_options(cfg.scenario), "stale_cycles": cfg.stale_cycles,
+        "force_limit": lim.force, "x_min": lim.x_min, "x_max": lim.x_max, "v_max": lim.v_max,
+        "idle_exit": idle_exit_s(cfg, startup_s)}
     if cfg.mode == "lockstep":  # no wall-clock period: windows only for a peer that is gone
-        args += ["--lockstep", "--lockstep-timeout", repr(cfg.lockstep_timeout)]
-    args += cfg.profile.controller_args(cfg)
+        options.update(lockstep=True, lockstep_timeout=cfg.lockstep_timeout)
+    options.update(cfg.profile.controller_options(cfg))
     if cfg.c_cycle:
-        args.append("--c-cycle")
-    return args
+        options["c_cycle"] = True
+    return options
 
 
-def drive_args(cfg: HilConfig, startup_s: float | None = None) -> list[str]:
-    """The emulated drive's command line (``-m plant_emulator ...``)."""
-    return ["-m", "plant_emulator", *cfg.profile.drive_args(cfg, idle_exit_s(cfg, startup_s)),
-            "--lockstep-timeout", repr(cfg.lockstep_timeout),
-            *override_args(cfg.scenario, "plant")]
+def drive_options(cfg: HilConfig, startup_s: float | None = None) -> dict[str, object]:
+    """The emulated drive's options (``python -m plant_emulator``, argparse names)."""
+    return {**cfg.profile.drive_options(cfg, idle_exit_s(cfg, startup_s)),
+            "lockstep_timeout": cfg.lockstep_timeout,
+            "overrides": override_items(cfg.scenario, "plant")}
+
+
+def controller_args(cfg: HilConfig, doc: Path, startup_s: float | None = None) -> list[str]:
+    """The controller node's command line; its options go into the document `doc`
+    (``--config-json``, `controller.runtime.node_options`)."""
+    write_options(doc, controller_options(cfg, startup_s))
+    return ["-m", "controller", cfg.node_command, "--config-json", str(doc), *cfg.node_args]
+
+
+def drive_args(cfg: HilConfig, doc: Path, startup_s: float | None = None) -> list[str]:
+    """The emulated drive's command line; its options go into the document `doc`."""
+    write_options(doc, drive_options(cfg, startup_s))
+    return ["-m", "plant_emulator", "--config-json", str(doc)]
 
 
 # ------------------------------------------------------------------ the profiles
@@ -200,17 +210,16 @@ class HarnessProfile:
     def check(self, cfg: HilConfig) -> None:
         """The profile's own checks of a run (ValueError naming the option)."""
 
-    def controller_args(self, cfg: HilConfig) -> list[str]:
+    def controller_options(self, cfg: HilConfig) -> dict[str, object]:
         """The controller's options for this profile."""
-        return []
+        return {}
 
-    def drive_args(self, cfg: HilConfig, idle_exit: float) -> list[str]:
+    def drive_options(self, cfg: HilConfig, idle_exit: float) -> dict[str, object]:
         """The emulated drive's options for this profile (`idle_exit`: its failsafe)."""
         s = cfg.scenario
-        return ["--mode", cfg.mode, "--rate", repr(s.rate_hz), "--duration",
-                repr(s.duration), "--variant", s.variant, "--cmd-timeout-cycles",
-                str(cfg.cmd_timeout_cycles), "--spin-us", repr(cfg.spin), "--start-delay",
-                repr(cfg.start_delay)]
+        return {"mode": cfg.mode, "rate": s.rate_hz, "duration": s.duration,
+                "variant": s.variant, "cmd_timeout_cycles": cfg.cmd_timeout_cycles,
+                "spin_us": cfg.spin, "start_delay": cfg.start_delay}
 
     def injector_args(self, cfg: HilConfig) -> list[str]:
         """The live fault injector's options for this profile."""
@@ -254,15 +263,15 @@ class Cia402Harness(HarnessProfile):
                                  f", not {', '.join(bad)}")
         cfg.limits.check(wire_of(self.scaling(cfg)))
 
-    def controller_args(self, cfg: HilConfig) -> list[str]:
-        return ["--drive", self.name, "--node-id", str(cfg.node_id)]
+    def controller_options(self, cfg: HilConfig) -> dict[str, object]:
+        return {"drive": self.name, "node_id": cfg.node_id}
 
-    def drive_args(self, cfg: HilConfig, idle_exit: float) -> list[str]:
+    def drive_options(self, cfg: HilConfig, idle_exit: float) -> dict[str, object]:
         # SYNC paces it; the master sets its period (0x60C2)
         s = cfg.scenario
-        return ["--drive", self.name, "--node-id", str(cfg.node_id), "--mode", cfg.mode,
-                "--duration", repr(s.duration), "--variant", s.variant, "--idle-exit",
-                repr(idle_exit), "--exit-on-session-end"]
+        return {"drive": self.name, "node_id": cfg.node_id, "mode": cfg.mode,
+                "duration": s.duration, "variant": s.variant, "idle_exit": idle_exit,
+                "exit_on_session_end": True}
 
     def injector_args(self, cfg: HilConfig) -> list[str]:
         return ["--node-id", str(cfg.node_id)]

@@ -1,7 +1,9 @@
 """``python -m controller run``: the controller node on a CAN bus (`controller.node`), with
 this project's frames (``--drive friction-hil``) or a CiA 402 drive over CANopen
 (``--drive cia402 --node-id N [--eds FILE]``), optionally from an axis configuration file
-(``--config axis.toml``, `controller.cli.axis_config`; flags win over the file).
+(``--config axis.toml``, `controller.cli.axis_config`; flags win over the file), or with
+its options in one strict JSON document (``--config-json FILE``, what the HIL harness
+writes: `controller.runtime.node_options`).
 
 Imports the control law, the fixed-point step, the drive profiles, the bus and the
 runtime only: nothing of the plant emulator, scipy or matplotlib is loaded by a
@@ -26,6 +28,7 @@ from controller.cli.errors import EXIT_CODES_HELP, EXIT_USAGE, CliError
 from controller.cli.nodes import PROG  # python -m controller, not friction-hil
 from controller.drives.base import DEFAULT_PROFILE, PROFILES, DriveError, NodeProfile, node_profile
 from controller.node import ControllerNode, Limits, NodeConfig
+from controller.runtime.node_options import add_config_json_argument
 from controller.runtime.process import run_node
 from controller.runtime.realtime import DEFAULT_PRIORITY, parse_priority
 from controller.runtime.records import OutputError
@@ -54,6 +57,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 
 
 def add_run_arguments(run: argparse.ArgumentParser) -> None:
+    add_config_json_argument(run)
     run.add_argument("--config", metavar="AXIS.TOML",
                      help="axis configuration file (TOML: [bus], [drive], [controller], "
                           "[safety]); flags given here win over it")

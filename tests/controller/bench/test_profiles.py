@@ -4,11 +4,21 @@ nodes' order and options (`controller.bench.profiles`). No bus: the command line
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
-from controller.bench.profiles import PROFILES, HilConfig, controller_args, drive_args
+from controller.bench.profiles import (
+    PROFILES,
+    HilConfig,
+    controller_args,
+    controller_options,
+    drive_args,
+    drive_options,
+)
 from controller.bench.scenario import Scenario
 from controller.drives import base
+from controller.runtime.records import read_json
 from plant_emulator import drives
 
 SCENARIO = Scenario("ramp", "pid", duration=1.0, rate_hz=250.0)
@@ -34,21 +44,25 @@ def test_the_own_profile_starts_the_drive_last_and_the_cia402_one_first() -> Non
         assert sorted(p.start_order) == ["controller", "drive", "injector"]
 
 
-def test_the_nodes_options_follow_the_profile() -> None:
+def test_the_nodes_options_follow_the_profile(tmp_path: Path) -> None:
     own = HilConfig(SCENARIO, "lockstep")
     cia = HilConfig(SCENARIO, "lockstep", drive="cia402", node_id=7)
-    assert "--drive" not in controller_args(own) and "--drive" not in drive_args(own)
-    c = controller_args(cia)
-    assert c[c.index("--drive"):c.index("--drive") + 4] == ["--drive", "cia402",
-                                                             "--node-id", "7"]
-    d = drive_args(cia, 30.0)
-    assert d[:6] == ["-m", "plant_emulator", "--drive", "cia402", "--node-id", "7"]
-    assert "--exit-on-session-end" in d and "--rate" not in d
-    assert d[d.index("--idle-exit") + 1] == repr(30.0 + cia.lockstep_timeout)
-    o = drive_args(own)
-    assert o[o.index("--rate") + 1] == "250.0" and "--node-id" not in o
+    assert "drive" not in controller_options(own) and "drive" not in drive_options(own)
+    c = controller_options(cia)
+    assert (c["drive"], c["node_id"]) == ("cia402", 7)
+    d = drive_options(cia, 30.0)
+    assert (d["drive"], d["node_id"], d["exit_on_session_end"]) == ("cia402", 7, True)
+    assert "rate" not in d and d["idle_exit"] == 30.0 + cia.lockstep_timeout
+    o = drive_options(own)
+    assert o["rate"] == 250.0 and "node_id" not in o
     assert PROFILES["cia402"].injector_args(cia) == ["--node-id", "7"]
     assert PROFILES["friction-hil"].injector_args(own) == []
+    # the command lines: the document, and nothing re-spelled
+    assert controller_args(cia, tmp_path / "c.json") == [
+        "-m", "controller", "run", "--config-json", str(tmp_path / "c.json")]
+    assert drive_args(cia, tmp_path / "d.json") == [
+        "-m", "plant_emulator", "--config-json", str(tmp_path / "d.json")]
+    assert read_json(tmp_path / "d.json")["options"] == drive_options(cia)
 
 
 def test_the_safe_stop_and_the_command_delay_are_the_profiles() -> None:

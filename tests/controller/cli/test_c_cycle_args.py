@@ -57,10 +57,10 @@ def test_hil_refuses_c_cycle_outside_its_combination(capsys: pytest.CaptureFixtu
 
 
 def test_hil_passes_c_cycle_to_the_controller() -> None:
-    from controller.bench.profiles import controller_args
+    from controller.bench.profiles import controller_options
     from tests.hil.hil_helpers import scenario
 
     s = scenario("--task", "step", *FIXED, "--duration", "0.1")
     cfg = HilConfig(s, "lockstep", limits=Limits(), c_cycle=True)
-    assert "--c-cycle" in controller_args(cfg)
-    assert "--c-cycle" not in controller_args(HilConfig(s, "lockstep"))
+    assert controller_options(cfg)["c_cycle"] is True
+    assert "c_cycle" not in controller_options(HilConfig(s, "lockstep"))
