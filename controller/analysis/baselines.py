@@ -1,6 +1,6 @@
 """PID baselines: the thesis' chapter 2 figures 2-7, 2-8, 2-9 reproduced offline.
 
-    python -m controller.cli.baselines --out DIR   (make baselines)
+    friction-hil baselines --out DIR   (make baselines)
 
 Runs tasks 1 (ramp, 50 s), 2 (sine, 50 s) and 3 (step, 100 s) under PID alone, writes
 DIR/<task>/{trace.csv, trace.png, summary.json} and prints one row per task beside what
