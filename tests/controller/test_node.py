@@ -260,7 +260,7 @@ def test_the_node_sends_zero_force_and_safe_stop_whenever_it_ends(how: str) -> N
         w.close()
 
 
-# ------------------------------------------------------------ receive errors (issue 15)
+# ------------------------------------------------------------ receive errors
 
 from pathlib import Path  # noqa: E402
 
@@ -334,7 +334,7 @@ def test_a_bus_that_keeps_failing_latches_and_ends_the_node(
 
 
 def test_rows_are_not_retained_and_the_summary_is_streamed() -> None:
-    """Issue 15 item 4: 3000 cycles keep only the newest ROWS_KEPT rows in memory; the
+    """3000 cycles keep only the newest ROWS_KEPT rows in memory; the
     summary's counts and latency statistics cover all 3000 (streamed)."""
     from controller.node import ROWS_KEPT
 
@@ -354,7 +354,7 @@ def test_rows_are_not_retained_and_the_summary_is_streamed() -> None:
 
 def test_disk_full_names_enospc_and_the_file_and_the_record_reads_back(
         tmp_path: Path) -> None:
-    """Issue 15 item 6: ENOSPC in the record stream (before: a traceback, and the summary
+    """ENOSPC in the record stream (before: a traceback, and the summary
     said only that the frame logger did not finish). Now the run goes on, controller.json
     names ENOSPC and the file, the record holds every complete row written before the
     disk filled, and the exit code is 1."""
@@ -386,7 +386,7 @@ def test_disk_full_names_enospc_and_the_file_and_the_record_reads_back(
 
 
 def test_a_foreign_feedback_tick_is_a_named_fault_and_the_tick_never_jumps() -> None:
-    """Issue 15 on the own-frames profile: a second sender's FEEDBACK with tick 150 (a
+    """A second sender's FEEDBACK with tick 150 (a
     valid frame, its counter 100 ahead) one period after tick 49. Before: accepted as 100
     frames lost, the tick (and the reference) jumped to 150. Now it is further ahead than
     the kernel timestamps allow: rejected (Ahead), PEER_FAULT naming it, and the drive's
@@ -445,7 +445,7 @@ def test_a_drive_that_catches_up_after_a_late_frame_is_not_a_second_sender() -> 
 
 
 def test_a_third_partys_feedback_on_a_real_bus_is_rejected_by_name() -> None:
-    """Issue 15 on the own-frames profile, as the CiA 402 tests do it: the node runs on
+    """On the own-frames profile, as the CiA 402 tests do it: the node runs on
     python-can's virtual bus against a drive thread sending FEEDBACK a period apart, and
     a raw client on the same bus sends one valid FEEDBACK (codec, CRC and counter right)
     with tick 150 while the drive is near tick 40. The node latches PEER_FAULT naming the

@@ -1,4 +1,4 @@
-"""A disk that fills up under the harness' frame log (issue 15: "disk full names ENOSPC
+"""A disk that fills up under the harness' frame log ("disk full names ENOSPC
 and the file in summary.json, and what was written so far reads back"), on both drive
 profiles: the BLF on a real 256 KiB tmpfs (root), the run's other files beside it on the
 test's disk, both nodes in lockstep at normal priority (the disk fills within seconds

@@ -1,4 +1,4 @@
-"""A HIL run that faults reports the fault, not the second half's figures (issue 16: a
+"""A HIL run that faults reports the fault, not the second half's figures (before: a
 demo that faulted at 4.3 s printed `30000 cycles` and `second half: max |e| 51.568 cm`);
 the controller's log says what follows the fault as its profile does it, keeps the
 canopen library's INFO lines out and ends with one closing line."""

@@ -1,7 +1,7 @@
 """The CiA 402 master (`controller.drives.cia402` under `controller.node`) against the
 emulated drive (`plant_emulator.drives.cia402.node`) on python-can's virtual bus, in this process
 (the drive's loop in a thread), with a raw python-can client on the same bus as the third
-party of issue 15: a foreign SYNC, a conflicting RPDO, a torque limit lifted by SDO, an
+party on a shared bus: a foreign SYNC, a conflicting RPDO, a torque limit lifted by SDO, an
 EMCY during the end-of-run shutdown. Each run is 1-2 s."""
 
 from __future__ import annotations
@@ -153,7 +153,7 @@ class Bench:
 @pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
 def test_a_foreign_sync_latches_a_named_fault_and_the_tick_never_jumps(
         lockstep: bool) -> None:
-    """The probe of issue 15 item 1: one SYNC with counter 7 that the master did not
+    """The shared-bus probe: one SYNC with counter 7 that the master did not
     send. Before: the tick jumped (by 121 cycles in the probe), exit 0."""
     b = Bench(lockstep=lockstep)
     b.at_tick(40, lambda: b.send(cob.SYNC_ID, cob.sync_data(7)))
@@ -186,7 +186,7 @@ def test_lockstep_takes_the_echo_of_its_sync_after_the_next_one() -> None:
 
 def test_an_emcy_during_the_end_of_run_shutdown_latches() -> None:
     """The drive's EMCY arriving while the master shuts the session down after its last
-    tick (issue 15 item 1: logged as ERROR, never latched, exit 0)."""
+    tick (before: logged as ERROR, never latched, exit 0)."""
     b = Bench(ticks=30)
     orig = b.master._shutdown
 
@@ -222,7 +222,7 @@ def _before_sync_at(b: Bench, tick: int, action: Callable[[], None]) -> None:
 ])
 def test_a_conflicting_rpdo_latches_from_what_the_drive_applies(
         permille: int, named: str) -> None:
-    """Issue 15 item 2: a third party's RPDO1 (controlword 0x0F) between the master's
+    """A third party's RPDO1 (controlword 0x0F) between the master's
     command and the SYNC. Before: nothing checked the torque the drive applied (the
     master latched only on LIMIT_VELOCITY, 2 ticks later, or never)."""
     b = Bench()
@@ -280,7 +280,7 @@ def _hog_the_interpreter(seconds: float) -> None:
 
 
 def test_the_sync_thread_never_releases_a_burst_after_a_stall() -> None:
-    """Issue 15 item 5: the SYNC source stalled for 0.5 s at 100 Hz. python-can's
+    """The SYNC source stalled for 0.5 s at 100 Hz. python-can's
     thread-timed send_periodic then sends every SYNC it missed at once (about 50 within a
     millisecond); `SyncThread` skips them: no two SYNCs closer than half a period, the
     counter without a gap, the stall recorded."""
@@ -325,7 +325,7 @@ def test_a_stalled_sync_thread_latches_and_the_tick_never_jumps() -> None:
 
 def test_a_conflicting_rpdo_that_overrides_disable_operation_is_a_fault() -> None:
     """The third party keeps sending RPDO1 "enable operation" before every SYNC, the
-    master's shutdown included (the probe of issue 15: it overrode the master's "disable
+    master's shutdown included (the shared-bus probe: it overrode the master's "disable
     operation" and the master sent NMT pre-operational at INFO). The master latches, says
     the drive stayed enabled, and the NMT pre-operational that follows makes the drive
     run its fault reaction (0x8100): it ends with no torque."""
@@ -347,7 +347,7 @@ def test_a_conflicting_rpdo_that_overrides_disable_operation_is_a_fault() -> Non
 
 
 def test_rows_are_not_retained_by_the_master_or_the_drive() -> None:
-    """Issue 15 item 4 on the CiA 402 profile (before, every record row of both nodes was
+    """On the CiA 402 profile (before, every record row of both nodes was
     also kept in memory): 1500 lockstep cycles, both nodes keep only their newest
     ROWS_KEPT rows; the counts and the streamed statistics cover all of them."""
     from controller.node import ROWS_KEPT

@@ -1,6 +1,6 @@
 """What this project's drive profile (controller.drives.own) says about its drive: the
 DRIVE_STATUS frame's 8-bit tick is named as such, apart from the controller's tick
-(issue 16: `at tick 4330 ... at its tick 234`)."""
+(`at tick 4330 ... at its tick 234`)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """The drive emulator of this project's frames as a node (`plant_emulator.drives.own.DriveNode`)
-on a real python-can bus in this process: receive errors (issue 15 item 3 on the
+on a real python-can bus in this process: receive errors (on the
 own-frames profile) and its memory (item 4). Each run is under 2 s of real time."""
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ def test_a_bus_that_keeps_failing_ends_the_drive_with_exit_1() -> None:
 
 
 def test_rows_are_not_retained_and_the_record_has_them_all(tmp_path: Path) -> None:
-    """Issue 15 item 4 on the own drive (before: every row also kept in memory while
+    """On the own drive (before: every row also kept in memory while
     the garbage collector is paused): 1500 ticks at 1 kHz keep only the newest
     ROWS_KEPT rows; the record on disk and the summary cover all 1500."""
     channel = f"drive-node-{time.monotonic_ns()}"
@@ -113,7 +113,7 @@ def test_a_drive_far_behind_its_schedule_holds_at_most_pending_max_commands() ->
 
 def test_a_full_disk_under_the_record_names_enospc_and_the_rows_read_back(
         tmp_path: Path) -> None:
-    """Issue 15 item 6 on the own drive, on a real full filesystem (a 64 KiB tmpfs, root):
+    """On the own drive, on a real full filesystem (a 64 KiB tmpfs, root):
     the record stops with ENOSPC and the file named in the summary (written elsewhere),
     the drive runs every tick, the record reads back every complete row written before
     the disk filled, and the exit code is 1."""

@@ -1,11 +1,11 @@
 """The compiled ROS3P stepper against scipy's Radau (rtol 1e-9) in the closed loop.
 
-Issue 2: within 1e-4 m in position over 50 s on each baseline task. Measured here
+The requirement: within 1e-4 m in position over 50 s on each baseline task. Measured here
 (2026-12-17, max |dx| on the stored 10 ms grid): ramp 1.25e-7 m, sine 2.0e-10 m, step
 4.6e-7 m over 50 s; over 10 s: original LuGre h 4.1e-10, Lorentz Stribeck 5.2e-9, 10 Hz
 actuator 5.8e-9, time-varying alpha1 1.5e-7, v0 +10 % 6.1e-10 m (on every tick, 12-14:
 the same to two digits). A live Radau prefix equals the stored one to 0.0 m here. The
-bound asserted is the issue's; run with -s to print the measured errors.
+bound asserted is the requirement's; run with -s to print the measured errors.
 
 The Radau runs are stored (`radau_reference.py`: 12 CPU minutes to recompute, every 10th
 tick kept); the stepper runs live against them over the whole run, and Radau runs live
@@ -26,7 +26,7 @@ from plant_emulator.plant.stepper import Plant, PlantState
 from tests.plant_emulator.plant import radau_reference
 from tests.plant_emulator.plant.radau_reference import CASES, PREFIX_S, Case, case_id, load, run
 
-BOUND_M = 1e-4  # issue 2: position within 1e-4 m of Radau over 50 s
+BOUND_M = 1e-4  # position within 1e-4 m of Radau over 50 s
 #: a live Radau prefix against the stored one: far below the stepper's measured errors
 #: (>= 3e-10 m) and the bound, far above the rounding of one machine's BLAS against another's
 PREFIX_M = 1e-11

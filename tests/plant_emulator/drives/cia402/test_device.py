@@ -749,7 +749,7 @@ def test_an_idle_drive_exits_with_its_summary(tmp_path: Path) -> None:
     assert s["tx"]["BOOTUP"] == 1
 
 
-# ------------------------------------------------------------------ receive errors (issue 15)
+# ------------------------------------------------------------------ receive errors
 
 from tests.udp_datagram import dlc10_datagram, send_datagram, udp_settings  # noqa: E402
 
@@ -810,7 +810,7 @@ def test_a_bus_that_keeps_failing_ends_the_drive_faulted(rig: Rig) -> None:
     (eds.FAULT_REACTION_OPTION, 0, 0), (eds.SYNC_OVERFLOW, 0, 100)])
 def test_supervision_objects_are_locked_in_operation_enabled(
         rig: Rig, index: int, sub: int, value: int) -> None:
-    """Issue 15 item 2: a third party's SDO write of the torque limit, the master-heartbeat
+    """A third party's SDO write of the torque limit, the master-heartbeat
     watchdog, the fault reaction or the SYNC overflow in OPERATION ENABLED was accepted;
     now SDO abort 0x08000022 (device state), the value unchanged; accepted again once the
     drive is no longer enabled."""
@@ -822,7 +822,7 @@ def test_supervision_objects_are_locked_in_operation_enabled(
     assert rig.abort_of(index, sub, value) is None
 
 
-# ------------------------------------------------------------------ staying on the bus (issue 15)
+# ------------------------------------------------------------------ staying on the bus
 
 
 def command_line_config(*argv: str) -> Cia402Config:
@@ -839,7 +839,7 @@ def command_line_config(*argv: str) -> Cia402Config:
 
 def test_by_default_the_drive_stays_on_the_bus_through_nmt_like_a_real_one(
         tmp_path: Path) -> None:
-    """Issue 15 item 8. Before, the drive left the bus when a master that had enabled it
+    """Before, the drive left the bus when a master that had enabled it
     said NMT stop or reset node. Now (the command line's default) it stays: STOPPED
     answers heartbeats and obeys NMT start, reset node boots it again with its defaults,
     reset communication too, and a second master session enables it again."""
@@ -898,7 +898,7 @@ def test_the_harness_option_ends_the_drive_with_the_session() -> None:
 
 def test_disk_full_in_the_drive_names_enospc_and_the_record_reads_back(
         tmp_path: Path) -> None:
-    """Issue 15 item 6 on the drive: ENOSPC in its record stream; the drive serves on,
+    """On the drive: ENOSPC in its record stream; the drive serves on,
     drive.json names ENOSPC and the file, the record reads back, exit code 1."""
     from controller.runtime.records import read_float_columns, read_json
     from tests.disk_full import fill_up
