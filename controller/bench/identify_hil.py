@@ -12,7 +12,6 @@ import numpy as np
 
 from controller.bench.hil import run_hil
 from controller.bench.hil_results import read_record
-from controller.bench.identify_run import OWN_POSITION_LSB
 from controller.bench.processes import HilError, HilStartError
 from controller.bench.profiles import HilConfig
 from controller.bench.scenario import Scenario
@@ -75,7 +74,7 @@ def run_identify_hil(plan: Plan, plant: PlantParams, profile: str, mode: str, ou
     except ValueError as exc:
         raise IdentifyHilError(str(exc)) from None
     scaling = cfg.scaling  # None: this project's frames, a fixed position LSB
-    encoder = scaling.metres_per_increment if scaling is not None else OWN_POSITION_LSB
+    encoder = cfg.profile.encoder_step(scaling)
     delay = cfg.profile.command_delay
     try:
         result = run_hil(cfg, out / "hil", notice=lambda m: None)

@@ -12,15 +12,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from controller.bench.closed_loop import Trace, WireModel, run_closed_loop
+from controller.bench.profiles import profile_named
 from controller.bus.canopen.cia402 import AxisScaling
 from controller.law.experiments import IdentificationProgram, Plan
 from controller.law.reference import Reference, Step
 from plant_emulator.plant.params import PlantParams
 from plant_emulator.plant.stepper import Plant, PlantState
-
-PROFILES = ("friction-hil", "cia402")
-#: One position LSB of this project's FEEDBACK frame (Q2.21) [m].
-OWN_POSITION_LSB = 2.0 ** -21
 
 
 @dataclass(frozen=True)
@@ -35,12 +32,8 @@ class WireInfo:
 
 def wire_for(profile: str, scaling: AxisScaling | None = None) -> tuple[WireModel, WireInfo]:
     """The wire model of a profile and what the fit needs of it."""
-    if profile == "cia402":
-        sc = scaling or AxisScaling()
-        return WireModel.cia402(sc), WireInfo(profile, 1, sc.metres_per_increment)
-    if profile == "friction-hil":
-        return WireModel.can(), WireInfo(profile, 0, OWN_POSITION_LSB)
-    raise ValueError(f"unknown drive profile {profile!r}; known: {', '.join(PROFILES)}")
+    p = profile_named(profile)
+    return p.wire_model(scaling), WireInfo(p.name, p.command_delay, p.encoder_step(scaling))
 
 
 def run_identification(plan: Plan, plant: PlantParams, profile: str = "cia402",

@@ -19,14 +19,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from controller.bench.closed_loop import WireModel
 from controller.bench.fault_injector import CIA402_FAULTS
 from controller.bench.processes import STARTUP_S
 from controller.bench.scenario import Scenario
 from controller.bus.canopen.cia402 import AxisScaling
 from controller.bus.canopen.eds import cst_schedule
+from controller.bus.own.dbc import signal_format
 from controller.bus.own.schedule import MAX_LOOP_RATE_HZ, PeriodicFrame, hil_schedule
 from controller.bus.transport import TransportKind
-from controller.drives.base import DEFAULT_PROFILE
+from controller.drives.base import ALIASES, DEFAULT_PROFILE
 from controller.drives.canopen_setup import Cia402Settings
 from controller.drives.cia402 import wire_of
 from controller.node import RESYNC_PERIODS, Limits
@@ -205,6 +207,9 @@ class HarnessProfile:
     safe_stop_marker: str = "SAFE TORQUE OFF"
     c_cycle: bool = True  # the firmware's C frame layer speaks this profile
     command_delay: int = 0  # periods from a feedback to the command answering it applied
+    #: The drive has axis units of its own (the axis file's [drive] encoder, rated_torque,
+    #: force_per_torque); else the wire fixes them.
+    axis_units: bool = False
 
     def check(self, cfg: HilConfig) -> None:
         """The profile's own checks of a run (ValueError naming the option)."""
@@ -237,6 +242,14 @@ class HarnessProfile:
         """The axis units of a profile whose drive has them (None: fixed by the wire)."""
         return None
 
+    def wire_model(self, scaling: AxisScaling | None) -> WireModel:
+        """The offline bench's model of this profile's wire (quantisation, delay)."""
+        return WireModel.can()
+
+    def encoder_step(self, scaling: AxisScaling | None) -> float:
+        """One position increment on this profile's wire [m]: FEEDBACK's position LSB."""
+        return signal_format("FEEDBACK", "Position").scale
+
 
 @dataclass(frozen=True)
 class Cia402Harness(HarnessProfile):
@@ -250,6 +263,7 @@ class Cia402Harness(HarnessProfile):
     safe_stop_marker: str = "FAULT REACTION"
     c_cycle: bool = False
     command_delay: int = 1  # the RPDO after SYNC k takes effect at SYNC k+1
+    axis_units: bool = True
 
     def check(self, cfg: HilConfig) -> None:
         if not 1 <= cfg.node_id <= 126:
@@ -288,6 +302,13 @@ class Cia402Harness(HarnessProfile):
         settings = Cia402Settings(cfg.node_id)
         return settings.axis_scaling(settings.object_dictionary(), cfg.limits.force)
 
+    def wire_model(self, scaling: AxisScaling | None) -> WireModel:
+        return WireModel.cia402(scaling or AxisScaling())
+
+    def encoder_step(self, scaling: AxisScaling | None) -> float:
+        """One encoder increment of the axis units (0x608F, 0x6091) [m]."""
+        return (scaling or AxisScaling()).metres_per_increment
+
 
 def c_cycle_profiles() -> str:
     """The profiles whose frames the firmware's C frame layer speaks ("a or b")."""
@@ -296,3 +317,12 @@ def c_cycle_profiles() -> str:
 
 #: Drive profile -> what the harness does for it.
 PROFILES: dict[str, HarnessProfile] = {p.name: p for p in (HarnessProfile(), Cia402Harness())}
+
+
+def profile_named(name: str) -> HarnessProfile:
+    """The harness profile of `name` (or an alias); ValueError naming the known ones."""
+    profile = PROFILES.get(ALIASES.get(name, name))
+    if profile is None:
+        known = ", ".join([*PROFILES, *(f"{a} ({n})" for a, n in ALIASES.items())])
+        raise ValueError(f"unknown drive profile {name!r}; known: {known}")
+    return profile

@@ -20,10 +20,10 @@ import numpy as np
 from controller.cli.args import apply_set, check_out_dir
 from controller.cli.errors import EXIT_FAULTED, EXIT_OK, PROG, CliError
 from controller.cli.progress import add_progress_argument, progress_for
+from controller.drives.base import ALIASES, DEFAULT_PROFILE, PROFILES
 from controller.law.experiments import IdentifySettings, Plan, PlanError, Window
 from plant_emulator.plant.params import PlantParams
 
-PROFILES = ("friction-hil", "own", "cia402")
 MODES = ("offline", "lockstep", "realtime")
 EXIT_HELP = ("exit codes: 0 identified (pre-sliding may be skipped for a coarse encoder); "
              "1 ran, but a fault stopped it or a stage identified nothing (no breakaway, "
@@ -40,7 +40,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                        epilog=EXIT_HELP)
     p.add_argument("--config", metavar="AXIS.TOML",
                    help="axis file: [safety] window, [drive] scaling, [identify] settings")
-    p.add_argument("--drive", default=None, choices=PROFILES,
+    p.add_argument("--drive", default=None, choices=[*PROFILES, *ALIASES],
                    help="drive profile whose wire the run goes through (own = "
                         "friction-hil; default friction-hil, or the file's)")
     p.add_argument("--mode", default="offline", choices=MODES,
@@ -87,10 +87,11 @@ def settings_from(args: argparse.Namespace) -> tuple[Window, IdentifySettings, P
                         pick("force_limit", "force_limit", w0.force_limit))
     except ValueError as exc:
         raise CliError(f"[safety]: {exc}") from None
-    profile = args.drive or str(file.get("drive", "friction-hil"))
-    profile = "friction-hil" if profile == "own" else profile
-    if profile not in ("friction-hil", "cia402"):
-        raise CliError(f"--drive {profile!r}: expected friction-hil (own) or cia402")
+    name = args.drive or str(file.get("drive", DEFAULT_PROFILE))
+    profile = ALIASES.get(name, name)
+    if profile not in PROFILES:
+        raise CliError(f"--drive {name!r}: expected {', '.join(PROFILES)} (or "
+                       f"{', '.join(f'{a} for {n}' for a, n in ALIASES.items())})")
     rate = float(args.rate if args.rate is not None else file.get("rate", 1000.0))  # type: ignore[arg-type]
     if not 10.0 <= rate <= 10_000.0:
         raise CliError(f"--rate {rate:g} Hz: identify runs at 10 Hz .. 10 kHz")
@@ -149,7 +150,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
 
 def _scaling(file: dict[str, object], profile: str):  # -> AxisScaling | None
-    if profile != "cia402":
+    from controller.bench.profiles import profile_named
+
+    if not profile_named(profile).axis_units:
         return None
     keys = ("encoder", "rated_torque", "force_per_torque")
     if all(k in file for k in keys):

@@ -20,7 +20,6 @@ from typing import Any
 from controller.cli.errors import CliError
 
 PROG = "python -m controller identify"
-OWN_POSITION_LSB = 2.0 ** -21  # FEEDBACK's Q2.21 position
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
@@ -118,8 +117,10 @@ def report(plan: Any, record: Path, out: Path, scaling: Any, profile: str, code:
         print(f"{PROG}: error: no record {record} (the node wrote none)", file=sys.stderr)
         return code or 1
     cols = {k: np.asarray(v, dtype=float) for k, v in read_float_columns(record).items()}
-    delay = 1 if profile == "cia402" else 0
-    encoder = scaling.metres_per_increment if scaling is not None else OWN_POSITION_LSB
+    from controller.bench.profiles import profile_named
+
+    wire = profile_named(profile)
+    delay, encoder = wire.command_delay, wire.encoder_step(scaling)
     fault = "the node latched a fault (controller record / log)" if code == 1 else None
     run = " ".join(["python -m controller", *sys.argv[1:]])
     result = finish(plan, cols, delay, encoder, out, run, None, fault)

@@ -177,6 +177,8 @@ class NodeProfile(Protocol):
 #: the CiA 402 profile loads canopen).
 PROFILES = {"friction-hil": "controller.drives.own", "cia402": "controller.drives.cia402"}
 DEFAULT_PROFILE = "friction-hil"
+#: Other names a command line takes for a profile.
+ALIASES = {"own": "friction-hil"}
 
 
 def node_profile(name: str) -> NodeProfile:
