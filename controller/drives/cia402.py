@@ -328,6 +328,8 @@ class Cia402Master:
             network.notifier = None
         self.statusword = self.cfg.statusword
         self.state = cia402.state_of(self.cfg.statusword)
+        # the counter's overflow value is the one configured (0x1019), from here on
+        self.sync_seen.overflow = self.sync_sent.overflow = self.cfg.sync_overflow
         self._send_nmt(cob.NmtCommand.START)
         self.start_heartbeat()
         if not self.s.lockstep:
@@ -497,7 +499,6 @@ class Cia402Master:
 
     def _send_sync(self) -> None:
         """Lockstep: one SYNC now (with the next counter); a new cycle begins."""
-        self.sync_sent.overflow = self.cfg.sync_overflow if self.cfg else 0
         counter = self.sync_sent.next()
         if counter is not None:
             self._unechoed.append(counter)
@@ -513,14 +514,12 @@ class Cia402Master:
         """A SYNC on the bus: the master's own (its periodic source) starts a cycle. The
         master knows the counter it sends next, so any other counter (a second SYNC
         producer, SYNCs of ours lost) is a named fault and never moves the tick."""
-        seen = self.sync_seen
-        seen.overflow = self.cfg.sync_overflow if self.cfg else 0
-        expected = seen.expected()
+        expected = self.sync_seen.expected()
         if expected is not None and counter != expected:
             self._foreign_sync(counter, expected)
             return
         self._stats.accepted += 1
-        seen.take(counter)
+        self.sync_seen.take(counter)
         kernel = self.clock.to_mono_ns(msg.timestamp) if msg.timestamp else now_ns()
         self._new_cycle(1, kernel)
 

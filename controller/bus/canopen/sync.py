@@ -33,9 +33,9 @@ class SyncCounter:
 
     def gap(self, counter: int) -> int:
         """SYNCs missing before `counter` (0: it is the expected one, or the first)."""
-        if not self.overflow or self.last is None:
+        expected = self.expected()
+        if expected is None or self.last is None:
             return 0
-        expected = self.last % self.overflow + 1
         return (counter - expected) % self.overflow
 
     def take(self, counter: int | None) -> None:
