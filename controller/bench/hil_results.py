@@ -28,6 +28,7 @@ from controller.bench.scenario import Scenario, run_summary
 from controller.bench.stall_sentinel import (
     Attribution,
     attribute_misses,
+    disturbed_ticks,
     read_gaps,
     stalled_intervals,
     stalled_ns,
@@ -174,7 +175,8 @@ def attribute(cfg: HilConfig, out: Path, drive: dict[str, np.ndarray],
         cpus, reason = [], "a sentinel wrote no record"
     if not cpus:
         return Attribution(False, (), tuple(late), reason), PlatformStalls(False, reason), []
-    intervals = stalled_intervals([read_gaps(g) for g, _ in files])
+    per_cpu = [read_gaps(g) for g, _ in files]
+    intervals = stalled_intervals(per_cpu)
     due = (drive["wake_ns"] - drive["lateness_ns"]).astype(np.int64)
     period = round(1e9 / cfg.scenario.rate_hz)
     platform, loop = attribute_misses(late, due, period, intervals)
@@ -182,7 +184,8 @@ def attribute(cfg: HilConfig, out: Path, drive: dict[str, np.ndarray],
     stalls = PlatformStalls(True, "", cpus, len(intervals), sum(lengths) / 1e6,
                             max(lengths, default=0) / 1e6,
                             [read_json(s) for _, s in files if s.exists()])
-    return Attribution(True, platform, loop), stalls, intervals
+    disturbed = disturbed_ticks(due, period, per_cpu)
+    return Attribution(True, platform, loop, disturbed=disturbed), stalls, intervals
 
 
 def stall_around(cfg: HilConfig, drive: dict[str, np.ndarray],
@@ -268,7 +271,7 @@ def collect(cfg: HilConfig, out: Path, setup: BusSetup, wall: float,
             stalls.intervals if stalls.available else None,
             stalls.ms_total if stalls.available else None, attribution.reason,
             c_sum.realtime if c_sum else None, d_sum.realtime, fault_tick, window,
-            stalled_ms),
+            stalled_ms, len(attribution.disturbed) if attribution.available else None),
     )
     write_results(trace, summary, out)
     return HilResult(trace, summary, out, drive, ctrl)

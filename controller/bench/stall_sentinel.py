@@ -17,6 +17,15 @@ budgets apply to loop misses; the platform ones are reported beside them, never 
 Without a sentinel outranking the nodes (not root, or the nodes at the top priority) no
 miss can be attributed and all count as loop misses.
 
+The split is certain only one way: a stall of every CPU at once holds every task. A stall
+of one CPU (a hypervisor descheduling one vCPU) holds the node that was on it, and the
+guest cannot move a task off a vCPU that is not running, but which node was where is not
+recorded, so such a tick stays the loop's. What the platform did over the run is counted
+apart instead, as cyclictest counts it: the *disturbed* cycles, those whose window holds a
+gap of some CPU's sentinel. `loop_budget` judges the loop's misses against that count,
+measured in the same run (a test's budget on a noisy machine is the platform's own rate,
+not a fixed share the quiet machine that wrote the test happened to give).
+
 Opt-in (``friction-hil hil --sentinel``; the real-time HIL test uses it): the sentinels'
 own wake-ups perturb a fast loop (`SentinelConfig.for_rate`), so benchmark figures are
 taken without them.
@@ -24,7 +33,10 @@ taken without them.
 
 from __future__ import annotations
 
+import bisect
 import gc
+import itertools
+import math
 import os
 import resource
 import signal
@@ -138,12 +150,23 @@ class Attribution:
     platform: tuple[int, ...]
     loop: tuple[int, ...]
     reason: str = ""
+    disturbed: tuple[int, ...] = ()  # ticks whose window holds a gap of some CPU
 
     def to_json(self) -> dict[str, object]:
         return {"available": self.available, "reason": self.reason,
                 "platform_misses": len(self.platform), "loop_misses": len(self.loop),
+                "disturbed_cycles": len(self.disturbed),
                 "platform_ticks": list(self.platform[:1000]),
-                "loop_ticks": list(self.loop[:1000])}
+                "loop_ticks": list(self.loop[:1000]),
+                "disturbed_ticks": list(self.disturbed[:1000])}
+
+
+def loop_budget(share: float, cycles: int, disturbed_cycles: int) -> int:
+    """The loop misses a timing test allows: `share` of `cycles` (what the loop may miss
+    on a quiet platform) plus one per disturbed cycle (`Attribution.disturbed`: a cycle
+    in which some CPU's sentinel, at the top priority, was itself late past its
+    threshold). Each disturbed cycle can cost the loop one miss, never more than one."""
+    return math.floor(share * cycles) + disturbed_cycles
 
 
 def attribute_misses(late_ticks: Sequence[int], due_ns: Sequence[int], period_ns: int,
@@ -156,6 +179,24 @@ def attribute_misses(late_ticks: Sequence[int], due_ns: Sequence[int], period_ns
         t_k = int(due_ns[k])
         (platform if stalled_ns(intervals, t_k, t_k + period_ns) >= need else loop).append(k)
     return tuple(platform), tuple(loop)
+
+
+def disturbed_ticks(due_ns: Sequence[int], period_ns: int,
+                    per_cpu: Sequence[Sequence[tuple[int, int]]]) -> tuple[int, ...]:
+    """The ticks k whose window [t_k, t_k + period) overlaps a gap of any CPU's sentinel
+    (`due_ns[k]` is t_k)."""
+    gaps = sorted((int(a), int(b)) for g in per_cpu for a, b in g if b > a)
+    if not gaps:
+        return ()
+    starts = [a for a, _ in gaps]
+    ends = list(itertools.accumulate((b for _, b in gaps), max))  # running max of ends
+    out = []
+    for k, t in enumerate(due_ns):
+        lo, hi = int(t), int(t) + period_ns
+        i = bisect.bisect_left(starts, hi)  # gaps[:i] start before the window ends
+        if i and ends[i - 1] > lo:  # and one of them ends after it begins
+            out.append(k)
+    return tuple(out)
 
 
 def write_gaps(path: Path, gaps: Sequence[tuple[int, int]]) -> None:

@@ -170,16 +170,18 @@ class RealtimeInfo:
     fault_window_periods: int = 0  # stall_at_fault_ms: from this many periods before it
     # to twice as many after
     stall_at_fault_ms: float | None = None  # every CPU stalled at once in that window
+    disturbed_cycles: int | None = None  # cycles with a gap of some CPU's sentinel
 
     def text(self) -> str:
         """``misses N of M (x %): L by the loop, P in platform stalls; the platform: G
-        gaps over T ms`` (or why the misses are not split)."""
+        gaps over T ms, D cycles disturbed on some CPU`` (or why the misses are not split)."""
         head = f"misses {self.misses} of {self.cycles} ({100 * self.miss_fraction:.3f} %)"
         if self.loop_misses is None:
             return f"{head}: not split into loop and platform ({self.why_not_attributed})"
         text = (f"{head}: {self.loop_misses} by the loop, {self.platform_misses} in "
                 f"platform stalls; the platform: {self.platform_gaps} gaps over "
-                f"{self.platform_gap_ms:.1f} ms")
+                f"{self.platform_gap_ms:.1f} ms, {self.disturbed_cycles} cycles disturbed "
+                f"on some CPU")
         ms = self.stall_at_fault_ms
         if self.fault_tick is not None and ms is not None and ms > 0:
             text += (f"\nthe fault at tick {self.fault_tick} came with a platform stall: "

@@ -39,6 +39,7 @@ from controller.bench.hil import run_hil
 from controller.bench.hil_results import offline_replay
 from controller.bench.processes import HilError, Session
 from controller.bench.profiles import HilConfig
+from controller.bench.stall_sentinel import loop_budget
 from controller.bus.canopen import cia402, cob
 from controller.bus.canopen.cia402 import State
 from controller.drives.canopen_setup import Cia402Settings
@@ -134,15 +135,18 @@ def test_realtime_misses_within_budget_and_the_replay_is_bit_exact(realtime) -> 
     res, s, cfg = realtime["res"], realtime["scenario"], realtime["cfg"]
     n = res.summary.n_steps
     assert n == s.n_steps and res.summary.status == "ok"
-    # as in test_hil_realtime: the budget is the loop's; stalls of the whole platform (seen
-    # by the SCHED_FIFO 99 sentinels) are counted apart, and may not eat the measurement
+    # as in test_hil_realtime: the budget is the loop's, judged against the platform's
+    # disturbed cycles; stalls of the whole platform (seen by the SCHED_FIFO 99 sentinels)
+    # are counted apart, and may not eat the measurement
     a = res.summary.miss_attribution
     if os.geteuid() == 0 and realtime["env"].rt_priority:
         assert a.available, a.reason
     assert len(a.loop) + len(a.platform) == res.summary.deadline_misses
     assert len(a.platform) <= PLATFORM_LIMIT * n, f"platform stalled {len(a.platform)} cycles"
-    assert len(a.loop) <= MISS_BUDGET * n, (
-        f"{a.loop}\n{explain_misses(realtime['out'], a.loop, s.rate_hz)}")
+    budget = loop_budget(MISS_BUDGET, n, len(a.disturbed))
+    assert len(a.loop) <= budget, (
+        f"{a.loop} (budget {budget}: {len(a.disturbed)} cycles disturbed "
+        f"{a.disturbed[:20]})\n{explain_misses(realtime['out'], a.loop, s.rate_hz)}")
     drive = json.loads((realtime["out"] / "drive.json").read_text())
     assert drive["faults"] == 0 and drive["end_reason"].startswith("the master ended"), drive
     applied = [int(k) for k in res.drive["cmd_tick"]]
@@ -151,7 +155,8 @@ def test_realtime_misses_within_budget_and_the_replay_is_bit_exact(realtime) -> 
     t = res.summary.turnaround_us
     REPORT.append(f"cia402 realtime {realtime['env'].where} {res.summary.hil.bus} at "
                   f"{s.rate_hz:g} Hz, {n} cycles: {res.summary.deadline_misses} late, "
-                  f"{len(a.loop)} by the loop (budget {MISS_BUDGET * n:g}); turnaround us "
+                  f"{len(a.loop)} by the loop (budget {budget}, {len(a.disturbed)} cycles "
+                  f"disturbed); turnaround us "
                   f"p50 {t.p50:.0f} p99 {t.p99:.0f} max {t.max:.0f}; replay bit-exact")
 
 

@@ -8,9 +8,12 @@ Deadline budget. The drive counts every late tick. Stall sentinels (SCHED_FIFO 9
 per CPU, `controller.bench.stall_sentinel`) split them: a tick whose window was at least half
 stalled on every CPU at once (the guest's vCPU not running, a host preemption) is a
 platform miss, reported but outside the loop's budget; every other late tick counts
-against the loop's budget of 0.1 %. A negative control proves the split blames the
-loop when the loop is late: an injected compute overrun of 1.5 periods must come out as
-a loop miss.
+against the loop's budget, judged against the platform measured in the same run
+(`loop_budget`): 0.1 % of the cycles plus one per cycle in which some CPU's sentinel was
+itself late (a host preempting one vCPU holds the node on it: CI once saw 6 loop misses
+at 250 Hz on a machine whose drive woke up to 2.9 ms late, p99 1 ms, against 5 us
+quiet). A negative control proves the split blames the loop when the loop is late: an
+injected compute overrun of 1.5 periods must come out as a loop miss.
 
 Tracking tolerance, derived. In real time the drive applies over interval k the newest
 command that arrived before t_k+1; the only difference from the offline bench with the
@@ -35,7 +38,6 @@ import contextlib
 import dataclasses
 import io
 import json
-import math
 import os
 from pathlib import Path
 
@@ -48,6 +50,7 @@ from scipy import signal
 from controller.bench.closed_loop import Trace, WireModel
 from controller.bench.hil_results import offline_replay, read_record
 from controller.bench.metrics import second_half, summarize
+from controller.bench.stall_sentinel import loop_budget
 from controller.bus.own.dbc import signal_format
 from controller.cli.main import main
 from controller.law.params import ControllerParams
@@ -107,7 +110,8 @@ def _stall_text(m: dict) -> str:
         return f"misses not attributed ({a['reason']})"
     return (f"{a['loop_misses']} by the loop {a['loop_ticks'][:10]}, {a['platform_misses']} "
             f"in platform stalls {a['platform_ticks'][:10]} ({st['intervals']} stalls on all "
-            f"CPUs, max {st['ms_max']:.1f} ms, total {st['ms_total']:.1f} ms)")
+            f"CPUs, max {st['ms_max']:.1f} ms, total {st['ms_total']:.1f} ms; "
+            f"{a['disturbed_cycles']} cycles disturbed on some CPU)")
 
 
 @pytest.mark.vcan
@@ -127,8 +131,11 @@ def test_deadline_misses_within_budget(run) -> None:
     assert a["loop_misses"] + a["platform_misses"] == m["deadline_misses"]
     assert a["platform_misses"] <= PLATFORM_LIMIT * CYCLES, (
         f"the platform stalled {a['platform_misses']} of {CYCLES} cycles: no timing measured")
-    assert a["loop_misses"] <= math.floor(MISS_BUDGET * CYCLES), (
-        f"{a['loop_ticks']}\n{explain_misses(run['out'], a['loop_ticks'], m['rate_hz'])}")
+    budget = loop_budget(MISS_BUDGET, CYCLES, a["disturbed_cycles"])
+    assert a["loop_misses"] <= budget, (
+        f"{a['loop_ticks']} (budget {budget}: {a['disturbed_cycles']} cycles disturbed "
+        f"{a['disturbed_ticks'][:20]})\n"
+        f"{explain_misses(run['out'], a['loop_ticks'], m['rate_hz'])}")
 
 
 @pytest.fixture(scope="module")
@@ -182,10 +189,12 @@ def test_by_default_the_nodes_run_fifo_with_locked_memory_where_allowed(overrun)
         assert (rt["loop_misses"], rt["platform_misses"]) == (a["loop_misses"],
                                                               a["platform_misses"])
         assert rt["platform_gaps"] == m["platform_stalls"]["intervals"]
+        assert rt["disturbed_cycles"] == a["disturbed_cycles"]
         line = (f"misses {rt['misses']} of {OVERRUN_CYCLES} ({100 * rt['miss_fraction']:.3f} "
                 f"%): {rt['loop_misses']} by the loop, {rt['platform_misses']} in platform "
                 f"stalls; the platform: {rt['platform_gaps']} gaps over "
-                f"{rt['platform_gap_ms']:.1f} ms")
+                f"{rt['platform_gap_ms']:.1f} ms, {rt['disturbed_cycles']} cycles disturbed "
+                f"on some CPU")
         assert line in overrun["printed"].splitlines()
     assert any(x.startswith("nodes: controller SCHED_") for x in overrun["printed"].splitlines())
 

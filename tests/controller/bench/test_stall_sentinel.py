@@ -17,6 +17,8 @@ from controller.bench.stall_sentinel import (
     MIN_OVERLAP,
     SentinelConfig,
     attribute_misses,
+    disturbed_ticks,
+    loop_budget,
     percentiles_us,
     read_gaps,
     stalled_intervals,
@@ -57,6 +59,28 @@ def test_a_miss_is_the_platforms_only_if_half_its_window_was_stalled() -> None:
     assert platform == (3, 5, 8)
     assert loop == (7, 9, 2)
     assert attribute_misses([3], due, period, []) == ((), (3,))
+
+
+def test_a_cycle_is_disturbed_by_a_gap_of_any_cpu_within_its_window() -> None:
+    period = 4 * MS
+    due = [1000 + k * period for k in range(12)]
+    cpu0 = [(due[2] + MS, due[2] + 2 * MS),  # inside tick 2's window
+            (due[5] - MS, due[5]),  # ends as tick 5's window begins: tick 4's only
+            (due[7] + 3 * MS, due[9] + MS)]  # spans ticks 7, 8, 9
+    cpu1 = [(due[3] + 3 * MS, due[4] + 1),  # ticks 3 and 4 (one ns into 4)
+            (due[0] - 10 * MS, due[0] - MS)]  # before the run
+    got = disturbed_ticks(due, period, [cpu0, cpu1])
+    brute = tuple(k for k, t in enumerate(due) if any(
+        a < t + period and b > t for g in (cpu0, cpu1) for a, b in g))
+    assert got == brute == (2, 3, 4, 7, 8, 9)
+    assert disturbed_ticks(due, period, [[], []]) == ()
+    assert disturbed_ticks(due, period, [[(due[6], due[6])]]) == ()  # empty gap
+
+
+def test_the_loop_budget_grows_by_one_per_disturbed_cycle() -> None:
+    assert loop_budget(0.001, 1000, 0) == 1
+    assert loop_budget(0.001, 999, 0) == 0
+    assert loop_budget(0.001, 1000, 7) == 8
 
 
 def test_gap_record_round_trips_and_rejects_other_files(tmp_path: Path) -> None:
