@@ -96,7 +96,8 @@ DRIVE_END_GRACE_S = 10.0  # after the controller's last tick, for the drive to f
 
 
 class HilStopped(HilError):
-    """The harness was stopped by SIGTERM / SIGINT (every node stopped, files finished)."""
+    """The harness was stopped by SIGTERM / SIGINT (every node stopped; `run_hil` adds
+    whether each finished its files)."""
 
 
 def clear_run_files(out: Path) -> list[Path]:
@@ -119,8 +120,7 @@ def stopped_by_signals() -> Iterator[None]:
         return
 
     def stop(signum: int, _frame: object) -> None:
-        raise HilStopped(f"stopped by {signal.Signals(signum).name}; every node was stopped "
-                         "and finished its files")
+        raise HilStopped(f"stopped by {signal.Signals(signum).name}")
 
     old = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGINT)}
     try:
@@ -238,7 +238,14 @@ def run_hil(cfg: HilConfig, out: str | Path, notice: Callable[[str], object] = p
         wall = time.perf_counter() - start
         return collect(cfg, out, setup, wall, plan, codes)
     except HilError as exc:
-        write_json(out / "summary.json", {"status": "failed", "error": str(exc),
+        error = str(exc)
+        if isinstance(exc, HilStopped):  # the session has stopped the nodes by now
+            unfinished = sorted(p.name for p in out.glob("*.part"))
+            error += (f"; every node was stopped, unfinished: {', '.join(unfinished)} (see "
+                      "the nodes' logs)" if unfinished
+                      else "; every node was stopped and finished its files")
+            exc.args = (error,)
+        write_json(out / "summary.json", {"status": "failed", "error": error,
                                           "record_errors": record_errors(out),
                                           "files": sorted(p.name for p in out.iterdir())})
         raise

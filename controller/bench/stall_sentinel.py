@@ -80,8 +80,9 @@ class SentinelConfig:
         return cls(period, period // 2)
 
 
-class Stop(Exception):
-    """SIGTERM / SIGINT: end the loop, write the record."""
+class Stop(BaseException):
+    """SIGTERM / SIGINT: end the loop, write the record (a BaseException, as
+    `controller.runtime.process.Stop`)."""
 
 
 def _stop(signum: int, _frame: object) -> None:

@@ -144,7 +144,7 @@ class CCycle:
         self._limits = limits
         self._ref_words = ref
         self._ref = REF_FN(self._fill_ref)  # kept alive as long as C may call it
-        self._ref_error: Exception | None = None
+        self._ref_error: BaseException | None = None
         self.c = CCycleState()
         self._tx = (CFrame * MAX_TX)()
         lib.lib.fc_cycle_init(ctypes.byref(self.c), ctypes.byref(self._params),
@@ -154,12 +154,14 @@ class CCycle:
         words = ctypes.cast(inp, ctypes.POINTER(_I32))  # fc_input_t: x, v, xd, vd, ad
         try:
             words[2], words[3], words[4] = self._ref_words(tick)
-        except Exception as exc:  # ctypes would print it and let C go on
+        except BaseException as exc:  # ctypes would print it and let C go on
             self._ref_error = exc  # raised by the call that made C ask (`_sent`)
 
     def _sent(self, n: int) -> list[CFrame]:
         if self._ref_error is not None:
             exc, self._ref_error = self._ref_error, None
+            if not isinstance(exc, Exception):  # a stop signal (`Stop`, Ctrl-C): as it is
+                raise exc
             raise RuntimeError(f"the reference callback failed: {exc}") from exc
         if self.c.tx_dropped:
             raise RuntimeError(f"fc_cycle dropped {self.c.tx_dropped} frames: more than "

@@ -44,8 +44,13 @@ def die_with_parent(signum: int) -> bool:
 
 
 
-class Stop(Exception):
-    """Raised by the SIGTERM / SIGINT handler to end the loop (records still written)."""
+class Stop(BaseException):
+    """Raised by the SIGTERM / SIGINT handler to end the loop (records still written).
+
+    A BaseException, as KeyboardInterrupt is: the signal lands wherever the node is, often
+    inside a library call, and python-can wraps every Exception of its udp receive in
+    CanOperationError ("could not unpack received message"): CI once saw the drive count
+    its SIGTERM as a receive error, run on, and get killed with its record unfinished."""
 
 
 class Closable(Protocol):
