@@ -33,6 +33,10 @@ MIN_PRESLIDING_INCREMENTS = 5.0
 #: A velocity hold counts as steady when its speed varies by less than this fraction.
 STEADY_FRACTION = 0.2
 MASS_WINDOW = 20  # ticks per window of the mass fit
+#: A real-time record has no measurement for a tick the controller did not answer (nan in
+#: the merged trace); a stage uses the measured ticks of a window, and only if they are at
+#: least this share of it.
+MIN_MEASURED = 0.9
 #: alpha0 + alpha1 of the curve and the slow ramps' breakaway force agree this well.
 BREAKAWAY_AGREEMENT = 0.15
 
@@ -178,8 +182,12 @@ def stribeck_points(cols: dict[str, np.ndarray], plan: Plan,
         p = seg.params
         start = seg.start + round((p["speed"] / p["accel"] + p["settle"]) / plan.dt)
         stop = start + round(p["measure"] / plan.dt)
-        v = v_all[start:stop]
-        u = u_applied[start:stop]
+        measured = np.isfinite(v_all[start:stop])  # not: ticks the controller skipped
+        v = v_all[start:stop][measured]
+        u = u_applied[start:stop][measured]
+        if v.size < MIN_MEASURED * (stop - start):
+            points.append(StribeckPoint(seg.direction, math.nan, math.nan, math.inf, False))
+            continue
         mean_v = float(np.mean(v))
         spread = float(np.std(v) / abs(mean_v)) if mean_v else math.inf
         steady = (spread < STEADY_FRACTION and seg.direction * mean_v > 0
@@ -238,6 +246,8 @@ def fit_mass(cols: dict[str, np.ndarray], plan: Plan, u_applied: np.ndarray,
         v_mid = 0.5 * (v[:-1] + v[1:])
         net = u - np.sign(v_mid) * friction.force(v_mid)
         for j in range(0, v.size - 1 - MASS_WINDOW, MASS_WINDOW):
+            if not np.all(np.isfinite(v[j:j + MASS_WINDOW + 1])):  # a tick not answered
+                continue
             dv_list.append(v[j + MASS_WINDOW] - v[j])
             imp_list.append(dt * float(np.sum(net[j:j + MASS_WINDOW])))
     if len(dv_list) < 4:
@@ -268,13 +278,16 @@ def presliding_tones(cols: dict[str, np.ndarray], plan: Plan, u_applied: np.ndar
         per = round(1.0 / hz / dt)
         start, stop = seg.start + per, seg.start + per * int(seg.params["periods"])
         k = np.arange(start, stop)
-        t = k * dt
-        x = x_all[start:stop].astype(float)
+        measured = np.isfinite(x_all[start:stop])  # not: ticks the controller skipped
+        if measured.sum() < MIN_MEASURED * k.size:
+            continue
+        t = k[measured] * dt
+        x = x_all[start:stop][measured].astype(float)
         coef = np.polyfit(t - t[0], x, 1)
         x = x - np.polyval(coef, t - t[0])
         w = 2 * math.pi * hz
         xc = _lock_in(x, t, w)
-        uc = _lock_in(u_applied[start:stop], t + 0.5 * dt, w)
+        uc = _lock_in(u_applied[start:stop][measured], t + 0.5 * dt, w)
         kc = uc / xc if abs(xc) > 0 else complex(math.inf, 0)
         tones.append(PreslidingTone(hz, abs(xc), 0.0, kc.real, kc.imag))
     return tones
@@ -342,7 +355,12 @@ def identify(cols: dict[str, np.ndarray], plan: Plan, delay: int, encoder: float
                             f"{moved * 1e6:.3g} um: the force limit is below the breakaway "
                             "force, or the axis cannot move (brake, drive not enabled)")
     points = stribeck_points(cols, plan, u_app)
-    unsteady = [p for p in points if not p.steady]
+    unmeasured = [p for p in points if not math.isfinite(p.speed)]
+    if unmeasured:
+        problems.append(f"{len(unmeasured)} of {len(points)} velocity holds lost more than "
+                        f"{100 * (1 - MIN_MEASURED):.0f} % of their ticks (ticks the "
+                        "controller did not answer); left out of the fit")
+    unsteady = [p for p in points if not p.steady and math.isfinite(p.speed)]
     if unsteady:
         problems.append(f"{len(unsteady)} of {len(points)} velocity holds were not steady "
                         f"(speeds {', '.join(f'{p.speed * 1e3:.3g}' for p in unsteady)} mm/s:"

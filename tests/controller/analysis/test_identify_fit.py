@@ -77,3 +77,25 @@ def test_force_limit_below_breakaway_names_what_was_reached() -> None:
     assert r.breakaway == {} and r.mass is None and r.sigma0 is None
     msg = [p for p in r.problems if p.startswith("no breakaway in the + direction")]
     assert msg and "1.14 N (95 % of the force limit 1.2 N)" in msg[0]
+
+
+def test_ticks_the_controller_did_not_answer_are_left_out_not_spread() -> None:
+    """A real-time record has no controller row for a tick the controller skipped (its
+    columns nan in the merged trace): the holds that contain one stay steady, the fit
+    the same. (A CiA 402 run at 1 kHz lost 2 of 12 holds to this, speeds nan.)"""
+    plan = plan_experiments(Window(force_limit=8.0))
+    trace, _, info = run_identification(plan, AXIS, "cia402")
+    cols = {k: v.copy() for k, v in trace.columns.items()}
+    gone = slice(1000, len(cols["t"]), 997)  # one tick in 997 (plus, below, a run of 30)
+    for name in ("x_meas", "v_meas", "u", "xd", "vd"):
+        cols[name][gone] = math.nan
+        cols[name][15000:15030] = math.nan
+    r = identify(cols, plan, info.delay, info.encoder)
+    full = identify(trace.columns, plan, info.delay, info.encoder)
+    assert r.problems == []
+    assert len(r.points) == len(full.points) and all(p.steady for p in r.points)
+    for a, b in zip(r.points, full.points, strict=True):
+        assert a.speed == pytest.approx(b.speed, rel=1e-3)
+        assert a.force == pytest.approx(b.force, rel=1e-3)
+    assert rel(r.mass.value, AXIS.m) < TOLERANCE["m"]
+    assert rel(r.sigma0.value, AXIS.sigma0) < TOLERANCE["sigma0"]
