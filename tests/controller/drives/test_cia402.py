@@ -98,8 +98,14 @@ class Bench:
 
         self.node._on_sample = on_sample  # type: ignore[method-assign]
 
-    def at_tick(self, tick: int, action: Callable[[], None]) -> threading.Thread:
-        """Run `action` (from another thread) once the controller has reached `tick`."""
+    def at_tick(self, tick: int, action: Callable[[], None]) -> None:
+        """Run `action` once the controller has reached `tick`: in lockstep just before
+        the SYNC that follows its command of `tick` (whatever the machine's speed), in
+        real time from another thread that watches the tick."""
+        if self.master.s.lockstep:
+            _before_sync_at(self, tick, action)
+            return
+
         def wait() -> None:
             end = time.monotonic() + 20
             while (self.node.tick is None or self.node.tick < tick) and \
@@ -107,9 +113,7 @@ class Bench:
                 time.sleep(0.0005)
             action()
 
-        t = threading.Thread(target=wait, daemon=True)
-        t.start()
-        return t
+        threading.Thread(target=wait, daemon=True).start()
 
     def send(self, can_id: int, data: bytes) -> None:
         self.probe.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
