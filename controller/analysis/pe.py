@@ -235,19 +235,27 @@ def best_rate_ratio(a: np.ndarray, starts: int = 8, seed: int = 0,
     n = a.shape[0]
     iu = np.tril_indices(n)
 
+    at, jitter = a.T, 1e-12 * np.eye(n)
+    qp = np.empty((2, n, n))  # Q and P, one eigvalsh call for both (the search's cost)
+
     def neg_ratio(x: np.ndarray) -> float:
         lo = np.zeros((n, n))
         lo[iu] = x
-        p = lo @ lo.T + 1e-12 * np.eye(n)
-        q = -(a.T @ p + p @ a)
-        return -float(np.linalg.eigvalsh(q)[0] / np.linalg.eigvalsh(p)[-1])
+        p = lo @ lo.T + jitter
+        qp[0] = -(at @ p + p @ a)
+        qp[1] = p
+        ev = np.linalg.eigvalsh(qp)
+        return -float(ev[0, 0] / ev[1, -1])
 
     best = -math.inf
     x0 = np.linalg.cholesky(lyapunov_p(a, np.eye(n)))[iu]
     for k in range(starts):
         x = x0 if k == 0 else rng.normal(size=len(x0))
+        # the baseline's converging starts take 300..2400 iterations; one that has not
+        # converged by 4000 wanders where P is near singular (one start of the baseline
+        # spent 150k evaluations, 90 % of the search, there to reach a ratio < 0)
         r = minimize(neg_ratio, x, method="Nelder-Mead",
-                     options={"maxiter": 20000, "xatol": 1e-10, "fatol": 1e-12})
+                     options={"maxiter": 4000, "xatol": 1e-10, "fatol": 1e-12})
         best = max(best, -float(r.fun))
         if progress is not None:
             progress((k + 1) / starts)
