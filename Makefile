@@ -28,11 +28,12 @@ demo: $(STAMP)
 baselines: $(STAMP)
 	$(VENV)/bin/friction-hil baselines --out out/baselines
 
-# Host suite (one test file per worker, a worker per core), then the HIL suite on a real
-# vcan0 (natively, or in the QEMU guest).
+# Host suite (one test file per worker, a worker per core) and the HIL suite on a real
+# vcan0: natively after the host suite, or in the one-vCPU QEMU guest beside it (then the
+# HIL suite natively on udp).
 test: $(STAMP)
-	$(PY) -m pytest -q -n auto --dist loadfile --durations=20
-	tools/run_hil_tests.sh -q --durations=10
+	tools/run_hil_tests.sh --beside "$(PY) -m pytest -q -n auto --dist loadfile --durations=20" \
+	    -q --durations=10
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_plant.py

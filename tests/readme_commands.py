@@ -87,7 +87,8 @@ def argv(cmd: str) -> list[str]:
 
 
 #: How `make bench`'s scripts are shortened (their own options).
-BENCH_SHORT = {"bench_plant.py": ["--duration", "2"], "bench_sweep.py": ["--duration", "1"],
+BENCH_SHORT = {"bench_plant.py": ["--duration", "2"],
+               "bench_sweep.py": ["--duration", "1", "--sizes", "64,256"],
                "bench_step.py": ["--steps", "300", "--c-steps", "30000"],
                "bench_codec.py": ["--frames", "200"],
                "bench_hil.py": ["--duration", "1"], "bench_canopen_pdo.py": ["--seconds", "1"],
