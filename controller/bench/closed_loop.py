@@ -13,6 +13,7 @@ period of delay), or, replaying a real-time run, whatever the drive's record say
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -54,13 +55,17 @@ class WireModel:
     applies for a command u. applied (optional, one entry per tick): the tick whose
     command the drive holds over interval k (k itself when the command met its deadline,
     an earlier tick on a miss, -1 for none, i.e. zero force / safe torque off); without
-    it, interval k applies the command of tick k - delay (none before tick 0).
+    it, interval k applies the command of tick k - delay (none before tick 0). answered
+    (optional, one entry per tick): False where the controller had no sample of tick k
+    (a CiA 402 master whose TPDOs came after the next SYNC): no step there, its columns
+    NaN, as in its record.
     """
 
     feedback: Callable[[float, float], tuple[float, float]]
     force: Callable[[float], float]
     applied: Sequence[int] | None = None
     delay: int = 0
+    answered: Sequence[bool] | None = None
 
     @classmethod
     def can(cls, applied: Sequence[int] | None = None) -> WireModel:
@@ -77,7 +82,8 @@ class WireModel:
         return cls(lambda x, v: (wire(fx, x), wire(fv, v)), lambda u: wire(fu, u), applied)
 
     @classmethod
-    def cia402(cls, scaling: AxisScaling, applied: Sequence[int] | None = None) -> WireModel:
+    def cia402(cls, scaling: AxisScaling, applied: Sequence[int] | None = None,
+               answered: Sequence[bool] | None = None) -> WireModel:
         """CiA 402 cyclic synchronous torque: position and velocity in whole increments
         (0x6064, 0x606C), the force as target torque in per mille of the rated torque
         (0x6071, rounded half away from zero, limited to 0x6072), applied one SYNC later."""
@@ -87,7 +93,7 @@ class WireModel:
         def force(u: float) -> float:
             return scaling.force_n(scaling.torque_permille(u))
 
-        return cls(feedback, force, applied, delay=1)
+        return cls(feedback, force, applied, delay=1, answered=answered)
 
 
 def write_trace_csv(path: Path, trace: Trace) -> Path:
@@ -143,6 +149,8 @@ def run_closed_loop(controller: Controller, plant: Plant | PlantLike, reference:
         raise ValueError(f"duration {duration!r} is shorter than one period {dt!r}")
     if wire is not None and wire.applied is not None and len(wire.applied) < n:
         raise ValueError(f"wire.applied has {len(wire.applied)} entries for {n} ticks")
+    if wire is not None and wire.answered is not None and len(wire.answered) < n:
+        raise ValueError(f"wire.answered has {len(wire.answered)} entries for {n} ticks")
     check_trace_fits(n, len(TRACE_COLUMNS) + len(WIRE_COLUMNS) * (wire is not None)
                      + len(controller.telemetry()))
     s = state or PlantState()
@@ -161,9 +169,13 @@ def run_closed_loop(controller: Controller, plant: Plant | PlantLike, reference:
         if wire is None:
             u = u_plant = controller.step(s.x, s.v, ref_in)
         else:
-            xm, vm = wire.feedback(s.x, s.v)
-            u = controller.step(xm, vm, ref_in)
-            sent.append(wire.force(u))
+            if wire.answered is None or wire.answered[k]:
+                xm, vm = wire.feedback(s.x, s.v)
+                u = controller.step(xm, vm, ref_in)
+                sent.append(wire.force(u))
+            else:  # the controller never saw tick k: nothing computed, nothing sent
+                xm = vm = u = math.nan
+                sent.append(math.nan)
             j = k - wire.delay if wire.applied is None else wire.applied[k]
             if j > k:
                 raise ValueError(f"wire.applied[{k}] = {j} is a future tick")
@@ -180,8 +192,9 @@ def run_closed_loop(controller: Controller, plant: Plant | PlantLike, reference:
         cols["u"].append(u)
         cols["F"].append(friction(s))
         cols["xd_nom"].append(reference.nominal(t).xd)
+        answered = wire is None or wire.answered is None or wire.answered[k]
         for key, value in controller.telemetry().items():
-            tele.setdefault(key, []).append(value)
+            tele.setdefault(key, []).append(value if answered else math.nan)
         s = plant.advance(s, u_plant, dt)
         if progress is not None and k % report_every == 0:
             progress(k / n)

@@ -284,11 +284,14 @@ def write_results(trace: Trace, summary: HilSummary, out: Path) -> None:
 
 
 def offline_replay(scenario: Scenario, applied: Sequence[int] | None = None,
-                   scaling: AxisScaling | None = None) -> Trace:
+                   scaling: AxisScaling | None = None,
+                   answered: Sequence[bool] | None = None) -> Trace:
     """The offline bench through the wire model (`WireModel.can(applied)`, or with
-    `scaling` `WireModel.cia402`: one period of delay unless `applied` says otherwise):
-    what a HIL run must equal."""
+    `scaling` `WireModel.cia402`: one period of delay unless `applied` says otherwise,
+    no controller step where `answered` says the master had no sample): what a HIL run
+    must equal."""
     s = scenario
-    wire = WireModel.can(applied) if scaling is None else WireModel.cia402(scaling, applied)
+    wire = WireModel.can(applied) if scaling is None else WireModel.cia402(scaling, applied,
+                                                                           answered)
     return run_closed_loop(build_controller(s.control), Plant(s.plant), s.control.reference(),
                            s.duration, wire=wire)

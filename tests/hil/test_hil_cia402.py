@@ -150,13 +150,19 @@ def test_realtime_misses_within_budget_and_the_replay_is_bit_exact(realtime) -> 
     drive = json.loads((realtime["out"] / "drive.json").read_text())
     assert drive["faults"] == 0 and drive["end_reason"].startswith("the master ended"), drive
     applied = [int(k) for k in res.drive["cmd_tick"]]
-    replay = offline_replay(s, applied, scaling=cfg.scaling)
+    # a cycle whose TPDOs came after the next SYNC has no sample (its controller columns
+    # NaN; native CI: tick 663 of 1000): the replay makes no step there either
+    answered = ~np.isnan(res.trace["u"])
+    # each (but the last tick's) leaves the drive without a fresh command: a miss
+    assert int(np.sum(~answered[:-1])) <= res.summary.deadline_misses, np.flatnonzero(
+        ~answered)
+    replay = offline_replay(s, applied, scaling=cfg.scaling, answered=answered.tolist())
     assert differing_columns(res.trace, replay) == {}
     t = res.summary.turnaround_us
     REPORT.append(f"cia402 realtime {realtime['env'].where} {res.summary.hil.bus} at "
                   f"{s.rate_hz:g} Hz, {n} cycles: {res.summary.deadline_misses} late, "
                   f"{len(a.loop)} by the loop (budget {budget}, {len(a.disturbed)} cycles "
-                  f"disturbed); turnaround us "
+                  f"disturbed, {int(np.sum(~answered))} without a sample); turnaround us "
                   f"p50 {t.p50:.0f} p99 {t.p99:.0f} max {t.max:.0f}; replay bit-exact")
 
 

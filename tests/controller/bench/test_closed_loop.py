@@ -101,3 +101,37 @@ def test_the_cia402_wire_quantises_to_increments_and_per_mille_one_period_late()
     delayed = run_closed_loop(PID(dt=1e-3), Plant(), Reference(task("step")), 0.3,
                               wire=WireModel.cia402(scaling, applied=list(range(300))))
     assert delayed["u_applied"][0] == 3.0  # replaying a record that applied tick k at k
+
+
+def test_a_tick_the_master_had_no_sample_of_is_no_step_of_the_replay() -> None:
+    """CiA 402 real time: a cycle whose TPDOs came after the next SYNC has no sample; the
+    master's controller skips it (its record NaN there) and the drive holds the command
+    before. The replay does the same: NaN columns at that tick, and the controller's other
+    steps are those of a PID that never saw it."""
+    from controller.bus.canopen.cia402 import AxisScaling
+    from controller.law.reference import reference_for
+
+    scaling = AxisScaling(increments_per_m=10_000_000, rated_torque_mnm=100,
+                          force_per_torque=100.0, max_torque_permille=300)
+    ref = Reference(task("ramp"))
+    n, gone = 200, 50
+    answered = [k != gone for k in range(n)]
+    applied = [k - 1 if k != gone + 1 else gone - 1 for k in range(n)]  # held at gone + 1
+    tr = run_closed_loop(PID(dt=1e-3), Plant(), ref, n * 1e-3,
+                         wire=WireModel.cia402(scaling, applied, answered))
+    full = run_closed_loop(PID(dt=1e-3), Plant(), ref, n * 1e-3,
+                           wire=WireModel.cia402(scaling, applied))
+    for name in ("u", "x_meas", "v_meas"):
+        assert math.isnan(tr[name][gone]) and not np.any(np.isnan(np.delete(tr[name], gone)))
+    assert _bitwise(tr["u"][:gone], full["u"][:gone])
+    assert tr["u"][gone + 1] != full["u"][gone + 1]
+    pid, u = PID(dt=1e-3), []
+    for k in range(n):
+        if k != gone:
+            u.append(pid.step(tr["x_meas"][k], tr["v_meas"][k],
+                              reference_for(pid, ref, k * 1e-3)))
+    assert _bitwise(np.delete(tr["u"], gone), np.array(u))
+    assert tr["u_applied"][gone + 1] == tr["u_applied"][gone]  # the drive held tick gone - 1
+    with pytest.raises(ValueError, match="answered has 10 entries"):
+        run_closed_loop(PID(dt=1e-3), Plant(), ref, 0.02,
+                        wire=WireModel.cia402(scaling, answered=[True] * 10))
