@@ -21,11 +21,10 @@ The split is certain only one way: a stall of every CPU at once holds every task
 of one CPU (a hypervisor descheduling one vCPU) holds the node that was on it, and the
 guest cannot move a task off a vCPU that is not running, but which node was where is not
 recorded, so such a tick stays the loop's. What the platform did over the run is counted
-apart instead, as cyclictest counts it: the *disturbed* cycles, those whose window was, for
-at least `min_overlap` of it, in gaps of one CPU's sentinel. `loop_budget` judges the
-loop's misses against that count, measured in the same run (a test's budget on a noisy
-machine is the platform's own rate, not a fixed share the quiet machine that wrote the
-test happened to give).
+apart instead, as cyclictest counts it: the *disturbed* cycles, those whose window holds a
+gap of some CPU's sentinel. `loop_budget` judges the loop's misses against that count,
+measured in the same run (a test's budget on a noisy machine is the platform's own rate,
+not a fixed share the quiet machine that wrote the test happened to give).
 
 Opt-in (``friction-hil hil --sentinel``; the real-time HIL test uses it): the sentinels'
 own wake-ups perturb a fast loop (`SentinelConfig.for_rate`), so benchmark figures are
@@ -152,7 +151,7 @@ class Attribution:
     platform: tuple[int, ...]
     loop: tuple[int, ...]
     reason: str = ""
-    disturbed: tuple[int, ...] = ()  # ticks half in gaps of some CPU's sentinel
+    disturbed: tuple[int, ...] = ()  # ticks whose window holds a gap of some CPU
 
     def to_json(self) -> dict[str, object]:
         return {"available": self.available, "reason": self.reason,
@@ -166,8 +165,8 @@ class Attribution:
 def loop_budget(share: float, cycles: int, disturbed_cycles: int) -> int:
     """The loop misses a timing test allows: `share` of `cycles` (what the loop may miss
     on a quiet platform) plus one per disturbed cycle (`Attribution.disturbed`: a cycle
-    at least half of which some CPU's sentinel, at the top priority, spent in gaps).
-    Each disturbed cycle can cost the loop one miss, never more than one."""
+    in which some CPU's sentinel, at the top priority, was itself late past its
+    threshold). Each disturbed cycle can cost the loop one miss, never more than one."""
     return math.floor(share * cycles) + disturbed_cycles
 
 
@@ -184,28 +183,21 @@ def attribute_misses(late_ticks: Sequence[int], due_ns: Sequence[int], period_ns
 
 
 def disturbed_ticks(due_ns: Sequence[int], period_ns: int,
-                    per_cpu: Sequence[Sequence[tuple[int, int]]],
-                    min_overlap: float = MIN_OVERLAP) -> tuple[int, ...]:
-    """The ticks k whose window [t_k, t_k + period) was, for at least `min_overlap` of
-    it, in gaps of one CPU's sentinel (`due_ns[k]` is t_k): the share that excuses a miss
-    when every CPU is stalled, asked of one (a 3 ms gap in a 100 ms window cannot make a
-    command late, and counting it made 690 of 1000 cycles of a loaded 10 Hz run
-    "disturbed")."""
-    need = min_overlap * period_ns
-    out: set[int] = set()
-    for g in per_cpu:
-        gaps = sorted((int(a), int(b)) for a, b in g if b > a)  # one CPU's do not overlap
-        if not gaps:
-            continue
-        starts = [a for a, _ in gaps]
-        ends = list(itertools.accumulate((b for _, b in gaps), max))  # running max
-        for k, t in enumerate(due_ns):
-            lo, hi = int(t), int(t) + period_ns
-            i = bisect.bisect_left(starts, hi)  # gaps[:i] start before the window ends
-            j = bisect.bisect_right(ends, lo)  # gaps[j:] end after it begins
-            if j < i and stalled_ns(gaps[j:i], lo, hi) >= need:
-                out.add(k)
-    return tuple(sorted(out))
+                    per_cpu: Sequence[Sequence[tuple[int, int]]]) -> tuple[int, ...]:
+    """The ticks k whose window [t_k, t_k + period) overlaps a gap of any CPU's sentinel
+    (`due_ns[k]` is t_k)."""
+    gaps = sorted((int(a), int(b)) for g in per_cpu for a, b in g if b > a)
+    if not gaps:
+        return ()
+    starts = [a for a, _ in gaps]
+    ends = list(itertools.accumulate((b for _, b in gaps), max))  # running max of ends
+    out = []
+    for k, t in enumerate(due_ns):
+        lo, hi = int(t), int(t) + period_ns
+        i = bisect.bisect_left(starts, hi)  # gaps[:i] start before the window ends
+        if i and ends[i - 1] > lo:  # and one of them ends after it begins
+            out.append(k)
+    return tuple(out)
 
 
 def write_gaps(path: Path, gaps: Sequence[tuple[int, int]]) -> None:

@@ -61,28 +61,18 @@ def test_a_miss_is_the_platforms_only_if_half_its_window_was_stalled() -> None:
     assert attribute_misses([3], due, period, []) == ((), (3,))
 
 
-def test_a_cycle_is_disturbed_when_one_cpu_spent_half_its_window_in_gaps() -> None:
+def test_a_cycle_is_disturbed_by_a_gap_of_any_cpu_within_its_window() -> None:
     period = 4 * MS
     due = [1000 + k * period for k in range(12)]
-    cpu0 = [(due[2] + MS, due[2] + 2 * MS),  # a quarter of tick 2's window: not enough
-            (due[4] + MS, due[4] + 2 * MS),  # tick 4: a quarter here ...
-            (due[4] + 2 * MS, due[4] + 3 * MS),  # ... and a quarter here: half in all
-            (due[7] + 3 * MS, due[9] + MS)]  # the last quarter of 7, all of 8, 1/4 of 9
-    cpu1 = [(due[3] + 3 * MS, due[4] + 1),  # tick 3: a quarter; tick 4: 1 ns
-            (due[5] - MS, due[5] + 2 * MS),  # half of tick 5's window exactly
-            (due[0] - 10 * MS, due[0] - MS),  # before the run
-            (due[10] + MS, due[10] + 2 * MS)]  # tick 10: a quarter on cpu1 ...
-    cpu0.append((due[10] + 2 * MS, due[10] + 3 * MS))  # ... and one on cpu0: neither half
-
-    def covered(g: list[tuple[int, int]], t: int) -> int:
-        return sum(max(0, min(b, t + period) - max(a, t)) for a, b in g)
-
+    cpu0 = [(due[2] + MS, due[2] + 2 * MS),  # inside tick 2's window
+            (due[5] - MS, due[5]),  # ends as tick 5's window begins: tick 4's only
+            (due[7] + 3 * MS, due[9] + MS)]  # spans ticks 7, 8, 9
+    cpu1 = [(due[3] + 3 * MS, due[4] + 1),  # ticks 3 and 4 (one ns into 4)
+            (due[0] - 10 * MS, due[0] - MS)]  # before the run
     got = disturbed_ticks(due, period, [cpu0, cpu1])
-    brute = tuple(k for k, t in enumerate(due)
-                  if any(covered(g, t) >= period / 2 for g in (cpu0, cpu1)))
-    assert got == brute == (4, 5, 8)
-    assert disturbed_ticks(due, period, [cpu0, cpu1], min_overlap=0.25) == (
-        2, 3, 4, 5, 7, 8, 9, 10)
+    brute = tuple(k for k, t in enumerate(due) if any(
+        a < t + period and b > t for g in (cpu0, cpu1) for a, b in g))
+    assert got == brute == (2, 3, 4, 7, 8, 9)
     assert disturbed_ticks(due, period, [[], []]) == ()
     assert disturbed_ticks(due, period, [[(due[6], due[6])]]) == ()  # empty gap
 
