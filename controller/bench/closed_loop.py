@@ -58,7 +58,8 @@ class WireModel:
     it, interval k applies the command of tick k - delay (none before tick 0). answered
     (optional, one entry per tick): False where the controller had no sample of tick k
     (a CiA 402 master whose TPDOs came after the next SYNC): no step there, its columns
-    NaN, as in its record.
+    NaN, as in its record; a drive that labels a late command with that tick (it labels
+    by arrival) applied the last command sent before it.
     """
 
     feedback: Callable[[float, float], tuple[float, float]]
@@ -179,6 +180,9 @@ def run_closed_loop(controller: Controller, plant: Plant | PlantLike, reference:
             j = k - wire.delay if wire.applied is None else wire.applied[k]
             if j > k:
                 raise ValueError(f"wire.applied[{k}] = {j} is a future tick")
+            if wire.answered is not None:  # the drive labels a command by when it came:
+                while j >= 0 and not wire.answered[j]:  # the last one sent is what it got
+                    j -= 1
             u_plant = sent[j] if j >= 0 else 0.0  # before tick 0: nothing applied yet
             cols["x_meas"].append(xm)
             cols["v_meas"].append(vm)

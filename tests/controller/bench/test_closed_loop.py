@@ -132,6 +132,13 @@ def test_a_tick_the_master_had_no_sample_of_is_no_step_of_the_replay() -> None:
                               reference_for(pid, ref, k * 1e-3)))
     assert _bitwise(np.delete(tr["u"], gone), np.array(u))
     assert tr["u_applied"][gone + 1] == tr["u_applied"][gone]  # the drive held tick gone - 1
+    # CI: the command of tick gone - 1 came after SYNC gone, and the drive (labelling by
+    # arrival) recorded it as tick gone's: what it applied is the last command sent
+    late = [k - 1 if k != gone + 2 else gone for k in range(n)]
+    tr2 = run_closed_loop(PID(dt=1e-3), Plant(), ref, n * 1e-3,
+                          wire=WireModel.cia402(scaling, late, answered))
+    assert tr2["u_applied"][gone + 2] == scaling.force_n(scaling.torque_permille(
+        tr2["u"][gone - 1]))
     with pytest.raises(ValueError, match="answered has 10 entries"):
         run_closed_loop(PID(dt=1e-3), Plant(), ref, 0.02,
                         wire=WireModel.cia402(scaling, answered=[True] * 10))
