@@ -42,7 +42,7 @@ from controller.bench.processes import HilError, Session
 from controller.bench.profiles import HilConfig
 from controller.bench.stall_sentinel import loop_budget
 from controller.bus.canopen import cia402, cob
-from controller.bus.canopen.cia402 import AxisScaling, State
+from controller.bus.canopen.cia402 import State
 from controller.drives.canopen_setup import Cia402Settings
 from controller.drives.cia402 import Cia402Master
 from controller.node import Limits
@@ -131,25 +131,6 @@ def realtime(hil_env, tmp_path_factory) -> dict:
             "env": hil_env}
 
 
-def _applied_by_content(drive: dict[str, np.ndarray], u: np.ndarray,
-                        scaling: AxisScaling) -> list[int]:
-    """The tick whose command the drive applied over each period, by what it applied: an
-    RPDO carries no tick, so the drive labels a command by the SYNC it came before (tick
-    k-1 at SYNC k), and a late command of tick j-1 is recorded as j's (guest CI: the
-    replay by label differed from tick 196 on). The latest tick the controller answered,
-    at or before the label, whose target torque is the one the drive applied; equal
-    torques of two ticks apply the same force, so the replay does not depend on which."""
-    sent = {j: scaling.torque_permille(float(x)) for j, x in enumerate(u) if not np.isnan(x)}
-    out = []
-    for label, target in zip(drive["cmd_tick"].astype(int), drive["target_permille"].astype(int),
-                             strict=True):
-        j = int(label)
-        while j >= 0 and j > label - 20 and sent.get(j) != target:
-            j -= 1
-        out.append(j if j >= 0 and sent.get(j) == target else int(label))
-    return out
-
-
 def _first(trace: Trace, n: int) -> Trace:
     return Trace(trace.dt, {k: v[:n] for k, v in trace.columns.items()})
 
@@ -176,8 +157,7 @@ def test_realtime_misses_within_budget_and_the_replay_is_bit_exact(realtime) -> 
     # a cycle whose TPDOs came after the next SYNC has no sample (its controller columns
     # NaN; native CI: tick 663 of 1000): the replay makes no step there either
     answered = ~np.isnan(res.trace["u"])
-    applied = _applied_by_content(res.drive, res.trace["u"], cfg.scaling)
-    relabelled = int(np.sum(np.asarray(applied) != res.drive["cmd_tick"]))
+    applied = [int(k) for k in res.drive["cmd_tick"]]
     # each (but the last tick's) leaves the drive without a fresh command: a miss
     assert int(np.sum(~answered[:-1])) <= res.summary.deadline_misses, np.flatnonzero(
         ~answered)
@@ -193,8 +173,7 @@ def test_realtime_misses_within_budget_and_the_replay_is_bit_exact(realtime) -> 
     REPORT.append(f"cia402 realtime {realtime['env'].where} {res.summary.hil.bus} at "
                   f"{s.rate_hz:g} Hz, {n} cycles: {res.summary.deadline_misses} late, "
                   f"{len(a.loop)} by the loop (budget {budget}, {len(a.disturbed)} cycles "
-                  f"disturbed, {int(np.sum(~answered))} without a sample, {relabelled} commands "
-                  f"late); turnaround us "
+                  f"disturbed, {int(np.sum(~answered))} without a sample); turnaround us "
                   f"p50 {t.p50:.0f} p99 {t.p99:.0f} max {t.max:.0f}; replay bit-exact over the "
                   f"first {upto} ticks (regular ones)")
 
