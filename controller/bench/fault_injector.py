@@ -9,8 +9,9 @@ and feedback that stops are sequences, played by the HIL tests' impersonating no
 of what it sent (to check that the frame log holds all of it).
 
 ``python -m controller inject --bus-config bus.conf --fault crc-feedback --fault flood ...``
-(`inject_live`) injects the non-sequence classes into a running loop from a third process
-and writes the frames it sent to ``--sent FILE`` (CSV: t_ns, id, hex data, kind).
+(`inject_live`) injects the non-sequence classes into a running loop from a third process,
+paced by the loop's cycles, and writes the frames it sent to ``--sent FILE`` (CSV: t_ns,
+id, hex data, kind).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from controller.bus.own import dbc, frames
 from controller.bus.own.crc import frame_crc
 from controller.bus.own.frames import Frame
 from controller.runtime.records import atomic_write_text, read_csv, write_csv
-from controller.runtime.timing import Schedule, now_ns, wait_until
+from controller.runtime.timing import now_ns
 
 #: IDs that the DBC does not define ("foreign" traffic).
 FOREIGN_BASE = 0x700
@@ -197,26 +198,73 @@ def cia402_frames(kind: str, i: int, node_id: int) -> list[tuple[Frame, str]]:
     raise ValueError(f"unknown CANopen fault {kind!r}; known: {', '.join(CIA402_FAULTS)}")
 
 
-def inject_live(bus: can.BusABC, kinds: Sequence[str], count: int, rate_hz: float,
-                delay_s: float, wait_feedback_s: float, ready: Path | None = None,
-                node_id: int | None = None) -> Injector:
-    """Wait up to `wait_feedback_s` for a running loop (a FEEDBACK, or with `node_id` the
-    drive's TPDO1), then send `count` rounds of every fault class in `kinds` at `rate_hz`,
-    the first `delay_s` later."""
-    inj = Injector(bus)
+#: Loop cycles from the first one the injector sees to its first round, and between rounds.
+START_CYCLES, EVERY_CYCLES = 50, 5
+
+
+class InjectorLagged(RuntimeError):
+    """The loop stopped sending before every round was injected."""
+
+
+@dataclass
+class CycleWatch:
+    """Counts the loop's cycles on the bus: a FEEDBACK, or with `node_id` a TPDO1 of the
+    drive in OPERATION ENABLED, of the length the first one had; frames whose data the
+    injector sent itself (a bus may echo them) never count."""
+
+    bus: can.BusABC
+    node_id: int | None = None
+    mine: set[bytes] = field(default_factory=set)
+    length: int | None = None
+    seen: int = 0
+
+    def is_cycle(self, msg: can.Message) -> bool:
+        from controller.bus.canopen import cia402  # the statusword's state (CiA 402 only)
+
+        running = frames.FEEDBACK_ID if self.node_id is None else 0x180 + self.node_id
+        if msg.arbitration_id != running or bytes(msg.data) in self.mine \
+                or self.length not in (None, msg.dlc):
+            return False
+        if self.node_id is not None and cia402.state_of(
+                int.from_bytes(msg.data[:2], "little")) is not cia402.State.OPERATION_ENABLED:
+            return False
+        self.length = msg.dlc
+        return True
+
+    def wait(self, timeout_s: float) -> bool:
+        """The next cycle within `timeout_s` seconds (False if none came)."""
+        end = time.monotonic() + timeout_s
+        while True:
+            msg = self.bus.recv(max(0.0, min(0.1, end - time.monotonic())))
+            if msg is not None and self.is_cycle(msg):
+                self.seen += 1
+                return True
+            if time.monotonic() >= end:
+                return False
+
+
+def inject_live(bus: can.BusABC, kinds: Sequence[str], count: int, wait_cycle_s: float,
+                start: int = START_CYCLES, every: int = EVERY_CYCLES,
+                ready: Path | None = None, node_id: int | None = None,
+                inj: Injector | None = None) -> Injector:
+    """Send `count` rounds of every fault class in `kinds` into a running loop, paced by
+    the loop's own cycles (`CycleWatch`), not by the clock: round i right after cycle
+    ``start + i * every``, so a lockstep run gets every round at the same cycles whatever
+    the machine's speed (paced by the clock, a fast machine ended a 1000-cycle lockstep
+    run before half the rounds were sent). Waits up to `wait_cycle_s` for each cycle;
+    `InjectorLagged` if none comes (`inj` then holds what was sent)."""
+    inj = inj if inj is not None else Injector(bus)
     if ready is not None:
         atomic_write_text(ready, "ready\n")
-    running = frames.FEEDBACK_ID if node_id is None else 0x180 + node_id
-    end = time.monotonic() + wait_feedback_s
-    while wait_feedback_s > 0 and time.monotonic() < end:
-        msg = bus.recv(0.1)
-        if msg is not None and msg.arbitration_id == running:
-            break
-    sched = Schedule.starting_now(rate_hz, round(delay_s * 1e9))
+    watch = CycleWatch(bus, node_id)
     for i in range(count):
-        wait_until(sched.due(i), 0, time.sleep)
+        while watch.seen <= start + i * every:
+            if not watch.wait(wait_cycle_s):
+                raise InjectorLagged(f"no loop cycle for {wait_cycle_s:g} s after "
+                                     f"{watch.seen} cycles: {i} of {count} rounds injected")
         for kind in kinds:
             made = live_frames(kind, i) if node_id is None else cia402_frames(kind, i, node_id)
             for frame, k in made:
+                watch.mine.add(bytes(frame.data))
                 inj.send(frame, k)
     return inj

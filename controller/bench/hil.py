@@ -62,6 +62,9 @@ from controller.runtime import realtime
 from controller.runtime.records import write_json
 
 INJECTED_FILE = "injected.csv"
+#: Seconds the injector gets, once the loop is over, to read the cycles still queued for
+#: it and send the rounds due after them (a round every few cycles, `fault_injector`).
+INJECTOR_DRAIN_S = 5.0
 #: The nodes' options (``--config-json``, `controller.runtime.node_options`).
 CONTROLLER_OPTIONS, DRIVE_OPTIONS = "controller.options.json", "drive.options.json"
 
@@ -290,8 +293,8 @@ def _run_nodes(cfg: HilConfig, out: Path, notice: Callable[[str], object],
             faults = [a for kind in cfg.inject for a in ("--fault", kind)]
             commands["injector"] = ["-m", "controller", "inject", *faults,
                                     *cfg.profile.injector_args(cfg), "--count",
-                                    str(cfg.inject_count), "--rate", repr(cfg.inject_rate),
-                                    "--delay", "0.2", "--sent", str(out / INJECTED_FILE)]
+                                    str(cfg.inject_count), "--wait-cycle",
+                                    repr(2 * budget), "--sent", str(out / INJECTED_FILE)]
         started = {name: sess.spawn(name, commands[name], finishes=name == "injector")
                    for name in cfg.profile.start_order if name in commands}
         drive, ctrl, injector = started["drive"], started["controller"], started.get("injector")
@@ -303,11 +306,11 @@ def _run_nodes(cfg: HilConfig, out: Path, notice: Callable[[str], object],
         if ctrl.proc.returncode not in (0, 1, -signal.SIGTERM):
             raise HilError(f"controller exited with {ctrl.proc.returncode}:\n"
                            f"{ctrl.log_tail()}")
-        if injector is not None:
+        if injector is not None:  # paced by the loop's cycles: none come any more
             try:
-                injector.proc.wait(30.0)
+                injector.proc.wait(INJECTOR_DRAIN_S)
             except subprocess.TimeoutExpired:
-                injector.stop()
+                injector.stop()  # it writes what it sent
         setup = sess.setup
         codes = {"drive": drive.proc.returncode, "controller": ctrl.proc.returncode}
     sess.check_logger()

@@ -60,8 +60,7 @@ class HilConfig:
     log_frames: bool = True
     frame_log: str | None = None  # the frame log's path (None: frames.blf beside the rest)
     inject: tuple[str, ...] = ()  # fault_injector.LIVE_FAULTS sent by a third process
-    inject_count: int = 20  # per class
-    inject_rate: float = 20.0  # injections per second
+    inject_count: int = 20  # per class, a round every few loop cycles (fault_injector)
     sentinel: bool = True  # real time: stall sentinels attribute misses (root; they cost)
     startup_timeout: float = STARTUP_S  # s for a node to be ready (at least; `Session`)
     lockstep_timeout: float = LOCKSTEP_WINDOW_S  # lockstep: every node's wall-clock window
@@ -258,7 +257,7 @@ class Cia402Harness(HarnessProfile):
     SYNC paces both."""
 
     name: str = "cia402"
-    start_order: tuple[str, ...] = ("drive", "controller", "injector")
+    start_order: tuple[str, ...] = ("drive", "injector", "controller")
     controller_ends_session: bool = True  # its NMT pre-operational ends the drive's run
     safe_stop_marker: str = "FAULT REACTION"
     c_cycle: bool = False

@@ -38,7 +38,7 @@ def runs(hil_env, tmp_path_factory) -> dict:
         d = tmp_path_factory.mktemp(f"c_cycle_{name}")
         t0 = time.monotonic()
         res = run_hil(HilConfig(s, "lockstep", hil_env.transport, limits=WIDE, plot=False,
-                                inject=inject, inject_count=COUNT, inject_rate=100.0,
+                                inject=inject, inject_count=COUNT,
                                 c_cycle=c_cycle), d)
         out[name] = {"res": res, "out": d, "wall": time.monotonic() - t0}
     out["scenario"] = s

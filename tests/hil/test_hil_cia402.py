@@ -67,8 +67,7 @@ def lockstep(hil_env, tmp_path_factory) -> dict:
     s = scenario("--task", "ramp", "--controller", "adaptive", "--duration", "1.5",
                  "--rate", "1000", "--pe", "0.01@2")
     cfg = HilConfig(s, "lockstep", hil_env.transport, limits=WIDE, plot=False,
-                    drive="cia402", node_id=NODE, inject=HARMLESS, inject_count=COUNT,
-                    inject_rate=100.0)
+                    drive="cia402", node_id=NODE, inject=HARMLESS, inject_count=COUNT)
     return {"res": run_hil(cfg, out), "scenario": s, "cfg": cfg, "out": out}
 
 

@@ -32,7 +32,7 @@ def run(hil_env, tmp_path_factory) -> dict:
     s = scenario("--task", "step", "--controller", FLOAT, "--duration", "1.5", "--rate",
                  "1000", "--pe", "0.02@5", "--set", "controller.theta0_scale=1.5")
     cfg = HilConfig(s, "lockstep", hil_env.transport, limits=WIDE, plot=False,
-                    inject=LIVE_FAULTS, inject_count=COUNT, inject_rate=100.0)
+                    inject=LIVE_FAULTS, inject_count=COUNT)
     return {"res": run_hil(cfg, out), "scenario": s, "out": out}
 
 
