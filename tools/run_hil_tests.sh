@@ -26,7 +26,9 @@
 # node but not the stall sentinel on the other, and counts as the loop's miss: 23 and 47
 # loop misses of 1000 at 25 Hz were measured with two on a loaded host), HIL_GUEST_NICE
 # (QEMU's niceness, default -10 as root: unrelated host load does not stall the vCPUs the
-# guest's real-time tests run on, as a HIL machine is not shared with a compile job).
+# guest's real-time tests run on, as a HIL machine is not shared with a compile job),
+# HIL_GUEST_CPU_PERCENT (at most that share of one host CPU for QEMU, a cgroup quota as
+# root: 50 makes the guest twice as slow, to check that the suite holds on a slower one).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -78,8 +80,10 @@ env_args=(-e "FRICTION_HIL_HOST_PACE_S=$pace")
 # only the files that hold vcan tests: the guest need not import (under TCG) the others
 mapfile -t files < <(grep -l "pytest.mark.vcan" tests/hil/test_*.py)
 guest_log=$(mktemp -t vcan-guest.XXXXXX.log)
+quota=()
+[[ -n ${HIL_GUEST_CPU_PERCENT:-} ]] && quota=(--cpu-percent "$HIL_GUEST_CPU_PERCENT")
 "$PY" tools/vcan_vm.py --timeout "$timeout" --smp "${HIL_GUEST_SMP:-1}" \
-    --nice "${HIL_GUEST_NICE:--10}" "${env_args[@]}" -- \
+    --nice "${HIL_GUEST_NICE:--10}" "${quota[@]}" "${env_args[@]}" -- \
     "$PY" -m pytest "${files[@]}" -m vcan -p no:cacheprovider "$@" >"$guest_log" 2>&1 &
 guest_pid=$!
 trap 'kill "$guest_pid" 2>/dev/null || true' EXIT

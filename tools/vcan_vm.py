@@ -42,7 +42,7 @@ import tempfile
 import threading
 import time
 import zlib
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import IO
 
@@ -534,6 +534,67 @@ class _Console:
                 self._show(line + b"\n")
 
 
+#: The CFS period of `cpu_quota` [us]: short, so a throttled guest stalls for a few
+#: milliseconds at a time rather than for tens.
+QUOTA_PERIOD_US = 10_000
+CGROUP_ROOT = Path("/sys/fs/cgroup")
+
+
+@contextlib.contextmanager
+def cpu_quota(percent: float | None) -> Iterator[Path | None]:
+    """A cgroup whose processes may use at most `percent` % of one host CPU between them
+    (CFS bandwidth: cgroup v2 ``cpu.max``, or v1 ``cpu.cfs_quota_us``), removed on exit;
+    yields its ``cgroup.procs`` (None without a quota). QEMU in it runs the guest
+    ``100 / percent`` times slower than it would alone: a reproducible slow machine.
+    GuestError when the host has no CPU controller to use (or it is not root)."""
+    if percent is None:
+        yield None
+        return
+    if not 0 < percent <= 100 * (os.cpu_count() or 1):
+        raise GuestError(f"--cpu-percent must be in (0, {100 * (os.cpu_count() or 1)}], "
+                         f"got {percent:g}")
+    quota = max(1000, round(QUOTA_PERIOD_US * percent / 100))
+    name = f"vcan-vm-{os.getpid()}"
+    v2 = (CGROUP_ROOT / "cgroup.controllers").is_file()
+    group = CGROUP_ROOT / name if v2 else CGROUP_ROOT / "cpu" / name
+    try:
+        group.mkdir()
+        if v2:
+            (group / "cpu.max").write_text(f"{quota} {QUOTA_PERIOD_US}\n")
+        else:
+            (group / "cpu.cfs_period_us").write_text(f"{QUOTA_PERIOD_US}\n")
+            (group / "cpu.cfs_quota_us").write_text(f"{quota}\n")
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            group.rmdir()
+        raise GuestError(f"--cpu-percent: cannot make a CPU-limited cgroup at {group} "
+                         f"({exc.strerror}; needs root and the cgroup cpu controller)") from None
+    _step(f"QEMU limited to {percent:g} % of one CPU (cgroup {group}: {quota} us every "
+          f"{QUOTA_PERIOD_US} us)")
+    try:
+        yield group / "cgroup.procs"
+    finally:
+        for _ in range(50):  # QEMU has exited; the group empties as its threads go
+            try:
+                group.rmdir()
+                break
+            except OSError:
+                time.sleep(0.1)
+
+
+def _preexec(nice: int, procs: Path | None) -> Callable[[], None] | None:
+    """QEMU's set-up in the child before exec: its niceness, its cgroup."""
+    if not nice and procs is None:
+        return None
+
+    def run() -> None:
+        if procs is not None:
+            procs.write_text(f"{os.getpid()}\n")
+        if nice:
+            os.nice(nice)
+    return run
+
+
 def _check_nice(nice: int) -> None:
     """OSError unless this process may lower its niceness to `nice` (try in a child)."""
     res = subprocess.run(["nice", "-n", str(nice), "true"], capture_output=True, text=True,
@@ -550,6 +611,7 @@ def run_in_guest(
     mem_mb: int = 1024,
     smp: int = 1,
     nice: int = 0,
+    cpu_percent: float | None = None,
     env: Mapping[str, str] | None = None,
     verbose: bool = False,
     stdout: IO[bytes] | IO[str] | None = None,
@@ -561,7 +623,8 @@ def run_in_guest(
     stdout/stderr default to the host's; ``env`` adds to PATH, HOME and PYTHONPATH
     (taken from the host when set). `nice`: QEMU's scheduling niceness on the host (a
     negative one, as root, keeps unrelated host load from stalling the vCPUs; refused
-    without the right, the guest runs at the normal one and says so). Raises
+    without the right, the guest runs at the normal one and says so). `cpu_percent`: at
+    most that share of one host CPU for QEMU (`cpu_quota`: a guest made slower). Raises
     GuestTimeout after ``timeout`` seconds (boot included) and GuestError when the guest
     fails before reporting.
     """
@@ -626,28 +689,28 @@ def run_in_guest(
             except OSError as exc:
                 _step(f"cannot run QEMU at nice {nice} ({exc}); it runs at the normal one")
                 nice = 0
-        t0 = time.monotonic()
-        proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT,
-                                preexec_fn=(lambda: os.nice(nice)) if nice else None)
-        for thread in threads:
-            thread.start()
-        try:
-            qemu_out, _ = proc.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.communicate()
-            raise GuestTimeout(
-                f"guest still running after {timeout:g} s; killed it (cmd: {shlex.join(cmd)})"
-            ) from None
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+        with cpu_quota(cpu_percent) as procs:  # QEMU has exited when the group goes
+            t0 = time.monotonic()
+            proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                    stderr=subprocess.STDOUT, preexec_fn=_preexec(nice, procs))
             for thread in threads:
-                thread.join(5.0)
-            for sock in listeners:
-                sock.close()
+                thread.start()
+            try:
+                qemu_out, _ = proc.communicate(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate()
+                raise GuestTimeout(
+                    f"guest still running after {timeout:g} s; killed it (cmd: {shlex.join(cmd)})"
+                ) from None
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+                for thread in threads:
+                    thread.join(5.0)
+                for sock in listeners:
+                    sock.close()
         qemu_msg = qemu_out.decode(errors="replace").strip()
         if verbose:
             if qemu_msg:
@@ -676,6 +739,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--nice", type=int, default=0,
                         help="QEMU's niceness on the host (negative: as root, ahead of "
                              "unrelated load)")
+    parser.add_argument("--cpu-percent", type=float, metavar="P",
+                        help="QEMU may use at most P %% of one host CPU (a cgroup's CFS "
+                             "quota, as root): 50 makes the guest twice as slow")
     parser.add_argument("--prepare-only", action="store_true", help="build the kit and exit")
     parser.add_argument("--verbose", action="store_true", help="show the guest's console")
     parser.add_argument("-e", "--env", action="append", default=[], metavar="NAME=VALUE")
@@ -696,7 +762,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.smp < 1:
             parser.error("--smp must be >= 1")
         return run_in_guest(cmd, args.workdir, args.timeout, mem_mb=args.mem, smp=args.smp,
-                            nice=args.nice, env=extra, verbose=args.verbose, kit=kit)
+                            nice=args.nice, cpu_percent=args.cpu_percent, env=extra,
+                            verbose=args.verbose, kit=kit)
     except GuestTimeout as exc:
         print(f"vcan_vm: error: {exc}", file=sys.stderr)
         return EXIT_TIMEOUT

@@ -92,3 +92,31 @@ def test_workdir_is_shared_read_write(kit: Path, tmp_path: Path) -> None:
 def test_hanging_guest_is_killed_at_timeout(kit: Path, tmp_path: Path) -> None:
     with pytest.raises(vcan_vm.GuestTimeout, match="killed"):
         vcan_vm.run_in_guest(["sleep", "600"], tmp_path, 6, kit=kit)
+
+
+def test_cpu_quota_limits_its_processes_and_goes_away() -> None:
+    """--cpu-percent 50: a cgroup with a CFS quota of half a CPU; a busy process in it is
+    throttled (cpu.stat), and the group is removed afterwards."""
+    with vcan_vm.cpu_quota(50) as procs:
+        assert procs is not None
+        group = procs.parent
+        v2 = (group / "cpu.max").is_file()
+        limit = ((group / "cpu.max").read_text().split() if v2 else
+                 [(group / f).read_text().strip() for f in ("cpu.cfs_quota_us",
+                                                            "cpu.cfs_period_us")])
+        assert [int(v) for v in limit] == [vcan_vm.QUOTA_PERIOD_US // 2,
+                                           vcan_vm.QUOTA_PERIOD_US]
+        busy = subprocess.run(
+            [sys.executable, "-c", "import time\nt = time.process_time()\n"
+             "while time.process_time() - t < 0.3: pass"],
+            preexec_fn=vcan_vm._preexec(0, procs), check=True)
+        assert busy.returncode == 0
+        stat = dict(line.split() for line in (group / "cpu.stat").read_text().splitlines())
+        assert int(stat["nr_throttled"]) > 0, stat
+    assert not group.exists()
+
+
+def test_cpu_quota_refuses_a_share_it_cannot_give() -> None:
+    with pytest.raises(vcan_vm.GuestError, match="--cpu-percent must be in"), \
+            vcan_vm.cpu_quota(0):
+        pass
