@@ -1,8 +1,9 @@
 """A Monte-Carlo study of the identification errors over drawn true axes, with
-the same experiment code offline through the wire model of each profile.
+the same experiment code offline through the wire model of each profile, on the batched
+loop (`controller.bench.identify_batch`).
 
     python benchmarks/identify_montecarlo.py [--samples 40] [--seed 1] [--workers 2]
-        [--profiles cia402,friction-hil]
+        [--batch 16] [--profiles cia402,friction-hil]
 
 Draws (one numpy Generator seeded by --seed, all samples up front): m lognormal(median
 3 kg, sigma 0.6), alpha0 uniform(0.3, 2) N, alpha1 uniform(0.2, 1.5) N, v0 lognormal
@@ -10,9 +11,11 @@ Draws (one numpy Generator seeded by --seed, all samples up front): m lognormal(
 sigma1 = sqrt(sigma0). Force limit 8 N, the default window. Prints the percentiles of
 the relative error of each parameter (p50, p95, max of |error|), how many samples missed
 the tolerance (m, alpha0, b 5 %; alpha1, v0 10 %; sigma0 30 %), and the `friction-hil
-identify` command that reproduces the worst sample of each parameter. (Samples run one by
-one in a process pool: the experiments are a Python controller per axis, not a batched
-law.)
+identify` command that reproduces the worst sample of each parameter. The samples run in
+batches of --batch axes (one program per axis, the plants and the wire model batched:
+each axis' record is bit for bit its one-by-one run), the batches in a pool of --workers
+processes, each fitting its own axes; the wall time and the one-by-one time of the first
+batch, measured in the same run, are printed.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import time
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -47,21 +51,42 @@ def command(profile: str, p: dict[str, float]) -> str:
     return f"friction-hil identify --drive {profile} --force-limit 8 {sets} --out out/mc-worst"
 
 
-def one(job: tuple[str, dict[str, float]]) -> dict[str, float]:
+def _errors(p: dict[str, float], r) -> dict[str, float]:  # type: ignore[no-untyped-def]
+    st = r.stribeck
+    got = {"m": r.mass, "alpha0": st and st.alpha0, "alpha1": st and st.alpha1,
+           "v0": st and st.v0, "b": st and st.b, "sigma0": r.sigma0}
+    return {k: (got[k].value / p[k] - 1.0) if got[k] is not None else math.nan for k in NAMES}
+
+
+def batch(job: tuple[str, list[dict[str, float]]]) -> list[dict[str, float]]:
+    """Identify the axes of one batch (run together, fitted one by one)."""
+    from controller.analysis.identify_fit import identify
+    from controller.bench.identify_batch import run_identification_batch
+    from controller.law.experiments import Window, plan_experiments
+    from plant_emulator.plant.params import PlantParams
+
+    profile, axes = job
+    plan = plan_experiments(Window(force_limit=8.0))
+    traces, _, info = run_identification_batch(plan, [PlantParams(**p) for p in axes],
+                                               profile)
+    return [_errors(p, identify(tr.columns, plan, info.delay, info.encoder))
+            for p, tr in zip(axes, traces, strict=True)]
+
+
+def one_by_one(job: tuple[str, list[dict[str, float]]]) -> list[dict[str, float]]:
+    """The same axes one after the other (`run_identification`): the baseline."""
     from controller.analysis.identify_fit import identify
     from controller.bench.identify_run import run_identification
     from controller.law.experiments import Window, plan_experiments
     from plant_emulator.plant.params import PlantParams
 
-    profile, p = job
-    plant = PlantParams(**p)
+    profile, axes = job
     plan = plan_experiments(Window(force_limit=8.0))
-    trace, _, info = run_identification(plan, plant, profile)
-    r = identify(trace.columns, plan, info.delay, info.encoder)
-    st = r.stribeck
-    got = {"m": r.mass, "alpha0": st and st.alpha0, "alpha1": st and st.alpha1,
-           "v0": st and st.v0, "b": st and st.b, "sigma0": r.sigma0}
-    return {k: (got[k].value / p[k] - 1.0) if got[k] is not None else math.nan for k in NAMES}
+    out = []
+    for p in axes:
+        trace, _, info = run_identification(plan, PlantParams(**p), profile)
+        out.append(_errors(p, identify(trace.columns, plan, info.delay, info.encoder)))
+    return out
 
 
 def main() -> int:
@@ -69,12 +94,30 @@ def main() -> int:
     ap.add_argument("--samples", type=int, default=40)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--batch", type=int, default=16, help="axes per batch")
     ap.add_argument("--profiles", default="cia402,friction-hil")
     a = ap.parse_args()
+    if a.samples < 1 or a.batch < 1 or a.workers < 1:
+        ap.error("--samples, --batch and --workers must be >= 1")
     samples = draw(a.samples, a.seed)
     for profile in a.profiles.split(","):
+        jobs = [(profile, samples[i:i + a.batch]) for i in range(0, a.samples, a.batch)]
+        t0 = time.perf_counter()
         with ProcessPoolExecutor(a.workers) as pool:
-            errs = list(pool.map(one, [(profile, p) for p in samples]))
+            errs = [e for chunk in pool.map(batch, jobs) for e in chunk]
+        wall = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        again = one_by_one(jobs[0])
+        alone = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        batch(jobs[0])
+        batched = time.perf_counter() - t0
+        same = all(x[k] == y[k] or (math.isnan(x[k]) and math.isnan(y[k]))
+                   for x, y in zip(again, errs, strict=False) for k in NAMES)
+        print(f"{profile}: {a.samples} samples in {wall:.1f} s ({len(jobs)} batches of up "
+              f"to {a.batch}, {a.workers} workers); the first batch of {len(jobs[0][1])} "
+              f"in one process: batched {batched:.1f} s, one by one {alone:.1f} s "
+              f"({alone / batched:.2f}x, fits included); its errors equal one by one: {same}")
         print(f"{profile}: {a.samples} samples, seed {a.seed}; |relative error| in %")
         print("| parameter | p50 | p95 | max | missed tolerance | not identified |")
         print("|---|---|---|---|---|---|")

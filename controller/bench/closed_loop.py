@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.bus.canopen.cia402 import AxisScaling
+from controller.bus.canopen.cia402 import INT32_MAX, AxisScaling
 from controller.law.base import Controller
 from controller.law.reference import Reference, reference_for
 from controller.runtime.records import write_csv
@@ -67,6 +67,11 @@ class WireModel:
     applied: Sequence[int] | None = None
     delay: int = 0
     answered: Sequence[bool] | None = None
+    #: The same two on arrays (N axes at once, `controller.bench.identify_batch`), bit for
+    #: bit the scalar ones element by element.
+    feedback_batch: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] \
+        | None = None
+    force_batch: Callable[[np.ndarray], np.ndarray] | None = None
 
     @classmethod
     def can(cls, applied: Sequence[int] | None = None) -> WireModel:
@@ -80,7 +85,19 @@ class WireModel:
         def wire(fmt: dbc.SignalFormat, value: float) -> float:
             return frames.from_raw(fmt, frames.quantize(fmt, value).raw)
 
-        return cls(lambda x, v: (wire(fx, x), wire(fv, v)), lambda u: wire(fu, u), applied)
+        def wire_n(fmt: dbc.SignalFormat, value: np.ndarray) -> np.ndarray:
+            """`wire` on an array (finite values): `frames.quantize`'s exact rounding
+            (qformat.round_half_away: trunc, then away from zero at |q - i| >= 0.5),
+            saturated; the power-of-two scale makes both products exact."""
+            q = value / fmt.scale
+            i = np.trunc(q)
+            with np.errstate(invalid="ignore"):  # inf - inf: no step, as for the scalar
+                i += np.where(np.abs(q - i) >= 0.5, np.sign(q), 0.0)
+            return np.clip(i, fmt.raw_min, fmt.raw_max) * fmt.scale + 0.0  # no -0.0
+
+        return cls(lambda x, v: (wire(fx, x), wire(fv, v)), lambda u: wire(fu, u), applied,
+                   feedback_batch=lambda x, v: (wire_n(fx, x), wire_n(fv, v)),
+                   force_batch=lambda u: wire_n(fu, u))
 
     @classmethod
     def cia402(cls, scaling: AxisScaling, applied: Sequence[int] | None = None,
@@ -94,7 +111,22 @@ class WireModel:
         def force(u: float) -> float:
             return scaling.force_n(scaling.torque_permille(u))
 
-        return cls(feedback, force, applied, delay=1, answered=answered)
+        def rounded(q: np.ndarray) -> np.ndarray:
+            """cia402._round_half_away on an array (+0.0 where it gives int 0)."""
+            return np.copysign(np.floor(np.abs(q) + 0.5), q) + 0.0
+
+        def feedback_n(x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            ipm, lo, hi = scaling.increments_per_m, -INT32_MAX - 1, INT32_MAX
+            return (np.clip(rounded(x * ipm), lo, hi) / ipm,
+                    np.clip(rounded(v * ipm), lo, hi) / ipm)
+
+        def force_n(u: np.ndarray) -> np.ndarray:
+            lim = scaling.max_torque_permille
+            return np.clip(rounded(u / scaling.newton_per_permille), -lim, lim) \
+                * scaling.newton_per_permille
+
+        return cls(feedback, force, applied, delay=1, answered=answered,
+                   feedback_batch=feedback_n, force_batch=force_n)
 
 
 def write_trace_csv(path: Path, trace: Trace) -> Path:
