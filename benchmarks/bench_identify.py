@@ -44,8 +44,14 @@ def main() -> int:
     ap.add_argument("--transport", default="auto")
     ap.add_argument("--profiles", default="cia402,friction-hil")
     ap.add_argument("--full", action="store_true")
-    ap.add_argument("--modes", default="lockstep,realtime")
+    ap.add_argument("--modes", default="lockstep,realtime",
+                    help="HIL modes (lockstep, realtime); the offline run is always made")
     a = ap.parse_args()
+    modes = a.modes.split(",")
+    bad = [m for m in modes if m not in ("lockstep", "realtime")]
+    if bad:
+        ap.error(f"--modes takes lockstep and realtime (offline is the baseline, always "
+                 f"run), not {', '.join(bad)}")
     plan = plan_experiments(Window(force_limit=4.0), None if a.full else SHORT, dt=1e-3)
     print(f"plan: {len(plan.segments)} moves, {plan.duration:.1f} s at 1 kHz")
     for profile in a.profiles.split(","):
@@ -55,7 +61,7 @@ def main() -> int:
         r = identify(trace.columns, plan, info.delay, info.encoder)
         print(f"{profile:12s} offline   wall {wall:6.1f} s ({plan.duration / wall:5.1f}x real "
               f"time)  {errors(r)}")
-        for mode in a.modes.split(","):
+        for mode in modes:
             with tempfile.TemporaryDirectory() as tmp:
                 t0 = time.perf_counter()
                 try:
