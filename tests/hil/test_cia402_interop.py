@@ -65,6 +65,7 @@ def test_basenode402_walks_the_emulated_drive(hil_env, tmp_path) -> None:  # typ
         network.NOTIFIER_CYCLE = 0.1
         network.connect()
         node = canopen.BaseNode402(NID, od)
+        node.sdo.RESPONSE_TIMEOUT = 10.0  # canopen's 0.3 s is a timing test on a loaded host
         network.add_node(node)
         node.TIMEOUT_SWITCH_STATE_FINAL = node.TIMEOUT_SWITCH_STATE_SINGLE = 40 * period + 1
         heard: list[int] = []

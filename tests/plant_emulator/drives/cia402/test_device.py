@@ -44,6 +44,7 @@ RPDO1, TPDO1, TPDO2 = (eds.codec(OD, layout) for layout in eds.CST_PDOS)
 NPP = eds.default_scaling(OD).newton_per_permille
 COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
 TIMING = ("wake_ns", "lateness_ns", "fb_tx_ns", "compute_ns", "cmd_rx_ns")
+SDO_TIMEOUT_S = 30.0  # the rig's SDO answers: correctness, not timing
 
 
 class StoppableNode(Cia402Node):
@@ -72,6 +73,9 @@ class Rig:
         self.net.NOTIFIER_CYCLE = 0.05  # a quick disconnect
         self.net.listeners.append(self.reader)
         self.remote = canopen.RemoteNode(NID, OD)
+        # canopen's 0.3 s: a loaded CI machine (a hog per core beside the suite) kept the
+        # drive thread from answering in time; a lost answer still fails, after this
+        self.remote.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
         self.net.add_node(self.remote)
         self.net.connect()
         self.seen: list[can.Message] = []
@@ -214,8 +218,10 @@ def test_boot_up_then_pre_operational_with_the_heartbeat_per_0x1017(rig: Rig) ->
     rig.wait_for(lambda: bytes(rig.frames(hb)[-1].data) == b"\x05", "heartbeat OPERATIONAL")
     rig.nmt(NmtCommand.STOP)
     rig.wait_for(lambda: bytes(rig.frames(hb)[-1].data) == b"\x04", "heartbeat STOPPED")
+    rig.remote.sdo.RESPONSE_TIMEOUT = 0.3  # an absence: a short wait is enough
     with pytest.raises(canopen.SdoCommunicationError):  # no SDO in STOPPED
         rig.remote.sdo.upload(eds.STATUSWORD, 0)
+    rig.remote.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
     rig.send(cob.SYNC_ID, b"")
     rig.rpdo(0x06)
     time.sleep(0.05)
