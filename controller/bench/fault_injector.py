@@ -209,8 +209,9 @@ class InjectorLagged(RuntimeError):
 @dataclass
 class CycleWatch:
     """Counts the loop's cycles on the bus: a FEEDBACK, or with `node_id` a TPDO1 of the
-    drive in OPERATION ENABLED, of the length the first one had; frames whose data the
-    injector sent itself (a bus may echo them) never count."""
+    drive in OPERATION ENABLED (its first mapped object the statusword, as the EDS maps
+    it), of the length the first one had; frames whose data the injector sent itself (a
+    bus may echo them) never count."""
 
     bus: can.BusABC
     node_id: int | None = None
@@ -218,15 +219,22 @@ class CycleWatch:
     length: int | None = None
     seen: int = 0
 
-    def is_cycle(self, msg: can.Message) -> bool:
-        from controller.bus.canopen import cia402  # the statusword's state (CiA 402 only)
+    def __post_init__(self) -> None:
+        if self.node_id is None:
+            self._running, self._enabled = frames.FEEDBACK_ID, None
+        else:
+            from controller.bus.canopen import cia402, cob  # the CANopen side only
 
-        running = frames.FEEDBACK_ID if self.node_id is None else 0x180 + self.node_id
-        if msg.arbitration_id != running or bytes(msg.data) in self.mine \
+            self._running = cob.tpdo_id(1, self.node_id)
+            self._enabled = lambda word: cia402.state_of(word) \
+                is cia402.State.OPERATION_ENABLED
+
+    def is_cycle(self, msg: can.Message) -> bool:
+        if msg.arbitration_id != self._running or bytes(msg.data) in self.mine \
                 or self.length not in (None, msg.dlc):
             return False
-        if self.node_id is not None and cia402.state_of(
-                int.from_bytes(msg.data[:2], "little")) is not cia402.State.OPERATION_ENABLED:
+        if self._enabled is not None and not self._enabled(
+                int.from_bytes(msg.data[:2], "little")):
             return False
         self.length = msg.dlc
         return True

@@ -4,7 +4,6 @@ process (`controller.bench.fault_injector`)."""
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from controller.bench.fault_injector import (
 from controller.bus.options import add_bus_arguments, bus_from_args
 from controller.bus.transport import TransportError
 from controller.cli.errors import CliError
+from controller.runtime.process import Stop, install_signal_handlers
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
@@ -55,16 +55,15 @@ def cmd_inject(args: argparse.Namespace) -> int:
     except TransportError as exc:
         raise CliError(str(exc)) from None
     inj = Injector(bus)
-
-    def stopped(signum: int, frame: object) -> None:
-        raise SystemExit(1)  # a BaseException: python-can's recv does not wrap it
-
-    signal.signal(signal.SIGTERM, stopped)  # the harness stops a lagging injector
+    install_signal_handlers(lambda: None)  # the harness stops a lagging injector (SIGTERM)
     try:
         inject_live(bus, args.fault, args.count, args.wait_cycle, args.start, args.every,
                     args.ready, args.node_id if canopen else None, inj)
     except InjectorLagged as exc:
         print(f"fault_injector: {exc}", file=sys.stderr)
+        return 1
+    except Stop:
+        print(f"fault_injector: stopped after {len(inj.sent)} frames", file=sys.stderr)
         return 1
     finally:
         if args.sent:

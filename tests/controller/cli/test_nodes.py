@@ -32,3 +32,27 @@ def test_the_injector_refuses_bad_pacing_before_it_opens_a_bus() -> None:
         assert res.stderr.strip().splitlines() == [
             f"{nodes.PROG} inject: error: --count and --start must be >= 0, --every >= 1, "
             "--wait-cycle > 0"], res.stderr
+
+
+def test_a_stopped_injector_writes_what_it_sent_and_exits_1(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """The harness stops an injector still waiting for loop cycles with SIGTERM: it writes
+    its --sent record (here: no frame yet) and says so, exit 1."""
+    import signal
+    import time
+
+    from controller.bench.fault_injector import read_sent
+
+    ready, sent = tmp_path / "ready", tmp_path / "sent.csv"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "controller", "inject", "--fault", "unknown", "--interface",
+         "virtual", "--channel", "nothing-runs-here", "--sent", str(sent), "--ready",
+         str(ready)], stderr=subprocess.PIPE, text=True)
+    end = time.monotonic() + 60
+    while not ready.exists() and proc.poll() is None and time.monotonic() < end:
+        time.sleep(0.05)
+    assert ready.exists(), proc.communicate(timeout=10)[1]
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1, err
+    assert "fault_injector: stopped after 0 frames" in err
+    assert read_sent(sent) == []
