@@ -66,6 +66,9 @@ ROWS_KEPT = 1024
 #: Receive errors (``bus.recv`` raising: a malformed datagram, the interface down) for
 #: this long without a frame between them: the bus is gone, the node ends (faulted).
 BUS_FAIL_S = 1.0
+#: A frame's kernel receive stamp is believed back to this long before it was read (older:
+#: a wall-clock step since the ClockMap was taken; it counts as arriving this long before).
+ARRIVAL_TRUST_NS = 1_000_000_000
 
 
 @dataclass(frozen=True)
@@ -297,7 +300,10 @@ class ControllerNode:
 
     def _check_stale(self, t: int) -> None:
         """Stale or invalid: no valid feedback for stale_cycles periods (rejected
-        feedback frames do not count as feedback)."""
+        feedback frames do not count as feedback) before `t`: the arrival of the frame in
+        hand, or the end of a wait that received nothing. A pause of this process (a write
+        blocked on the disk, a preempted vCPU) is not the bus going silent: the frames that
+        queued meanwhile are judged by when they arrived, not by when they were read."""
         if self.last_valid_ns is not None and not self.latched \
                 and t - self.last_valid_ns > self.cfg.stale_s * 1e9:
             silent_ms = (t - self.last_valid_ns) / 1e6
@@ -345,8 +351,9 @@ class ControllerNode:
         last_frame = time.monotonic()
         try:
             while not self.done and not self.drive.session_over:
+                wait_from, timeout = now_ns(), self._timeout()
                 try:
-                    msg = self.bus.recv(self._timeout())
+                    msg = self.bus.recv(timeout)
                 except (can.CanError, OSError) as exc:
                     if self._recv_failed(exc):
                         break
@@ -355,8 +362,8 @@ class ControllerNode:
                 rx_ns = now_ns()
                 if self.rearm_requested:
                     self.rearm()
-                if msg is None:
-                    self._on_timer(rx_ns)
+                if msg is None:  # the socket stayed empty until the wait's end: judged there
+                    self._on_timer(rx_ns, min(rx_ns, wait_from + round(timeout * 1e9)))
                     if self.record is not None:
                         self.record.pump()
                     if self.cfg.idle_exit and time.monotonic() - last_frame > self.cfg.idle_exit:
@@ -365,8 +372,8 @@ class ControllerNode:
                         break
                     continue
                 last_frame = time.monotonic()
-                self.on_message(msg, rx_ns)
-                self._on_timer(now_ns())
+                arrival_ns = self.on_message(msg, rx_ns)
+                self._on_timer(now_ns(), arrival_ns)
         except Stop:
             self.stopped_early = True
             log.warning("controller: stopped by signal after %d cycles", self.cycles)
@@ -397,8 +404,9 @@ class ControllerNode:
             return True
         return False
 
-    def _on_timer(self, t: int) -> None:
-        self._check_stale(t)
+    def _on_timer(self, t: int, stale_at: int | None = None) -> None:
+        """The time-driven checks at `t` (now); staleness as of `stale_at` (default `t`)."""
+        self._check_stale(t if stale_at is None else stale_at)
         self.drive.on_timer(t, self)
         self._take_peer_fault()
 
@@ -407,15 +415,30 @@ class ControllerNode:
         if reason is not None and not self.latched:
             self.latch(frames.Fault.PEER_FAULT, reason)
 
-    def on_message(self, msg: can.Message, rx_ns: int) -> None:
+    def on_message(self, msg: can.Message, rx_ns: int) -> int:
+        """Handle a frame read at `rx_ns`; returns when it arrived (`arrival_ns`)."""
+        arrival_ns = self.arrival_ns(msg, rx_ns)
         sample = self.drive.on_frame(msg, rx_ns)
         self._take_peer_fault()
         if sample is not None:
-            self._on_sample(sample)
+            self._on_sample(sample, arrival_ns)
+        return arrival_ns
 
-    def _on_sample(self, fb: Sample) -> None:
+    def arrival_ns(self, msg: can.Message, rx_ns: int) -> int:
+        """When `msg` reached this host, on the clock of `now_ns`: its kernel receive
+        stamp, kept within [the last valid feedback's arrival, `rx_ns`] (the socket's
+        queue is first in, first out) and at most ARRIVAL_TRUST_NS before `rx_ns`;
+        `rx_ns` for a frame without a stamp."""
+        if not msg.timestamp:
+            return rx_ns
+        low = rx_ns - ARRIVAL_TRUST_NS
+        if self.last_valid_ns is not None:
+            low = max(low, self.last_valid_ns)
+        return min(rx_ns, max(low, self.clock.to_mono_ns(msg.timestamp)))
+
+    def _on_sample(self, fb: Sample, arrival_ns: int | None = None) -> None:
         tick, rx_ns, kernel_ns = fb.tick, fb.rx_ns, fb.kernel_ns
-        self.last_valid_ns = rx_ns
+        self.last_valid_ns = rx_ns if arrival_ns is None else arrival_ns
         self.tick = tick
         wall_clock = self.cfg.wall_clock_ticks  # lockstep has no deadlines to miss
         if wall_clock and rx_ns - kernel_ns > self.period_ns:  # a period in the queue

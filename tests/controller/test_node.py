@@ -192,6 +192,70 @@ def test_after_a_long_silence_the_wall_clock_gives_the_tick() -> None:
         w.close()
 
 
+STAMP_RES_NS = 1000  # a float of CLOCK_REALTIME seconds resolves ~0.24 us today
+
+
+def _stamped(w: Wire, arbitration_id: int, data: bytes, arrived_ns: int | None
+             ) -> can.Message:
+    """A frame as the bus gives it: its kernel stamp (CLOCK_REALTIME seconds) says it
+    arrived at `arrived_ns` on the node's clock (None: no stamp)."""
+    stamp = 0.0 if arrived_ns is None else (arrived_ns + w.node.clock.offset_ns) / 1e9
+    return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False,
+                       timestamp=stamp)
+
+
+@pytest.mark.parametrize(("stamped", "latched"), [(True, False), (False, True)])
+def test_staleness_is_judged_by_when_a_frame_arrived_not_when_it_was_read(
+        stamped: bool, latched: bool) -> None:
+    """FEEDBACK(0) arrives and is read at 1 s; a foreign frame arrives 1 ms later, but
+    the node reads it only 60 ms later (its process was held: CI32, 12-24), with a stale
+    window of 10 periods (10 ms). By its kernel stamp the bus was not silent for 10 ms:
+    no fault. Without a stamp the read time is all there is: FEEDBACK_STALE."""
+    w = Wire(stale_cycles=10)
+    t = 1_000_000_000
+    try:
+        fb = frames.encode_feedback(frames.Feedback(0.0, 0.0, 0))
+        w.node.on_message(_stamped(w, fb.arbitration_id, fb.data, t), t)
+        assert abs(w.node.last_valid_ns - t) < STAMP_RES_NS
+        read = t + 60 * PERIOD_NS
+        arrived = w.node.on_message(
+            _stamped(w, 0x700, b"\0" * 8, t + PERIOD_NS if stamped else None), read)
+        w.node._on_timer(read, arrived)
+        assert abs(arrived - (t + PERIOD_NS if stamped else read)) < STAMP_RES_NS
+        assert bool(w.node.latched) is latched
+        if latched:
+            assert w.node.fault_events[0].reason.startswith(
+                "no valid FEEDBACK for 60.0 ms (> 10 cycles / 10.0 ms)")
+    finally:
+        w.close()
+
+
+def test_a_frames_arrival_stays_between_the_last_feedback_and_its_read() -> None:
+    """The kernel stamp is believed only where it can be true: not after the frame was
+    read, not before the FEEDBACK it queued behind, and at most ARRIVAL_TRUST_NS before
+    it was read (a wall-clock step since the node's clock map)."""
+    from controller.node import ARRIVAL_TRUST_NS
+
+    w = Wire(stale_cycles=10)
+    t = 5_000_000_000
+    try:
+        fb = frames.encode_feedback(frames.Feedback(0.0, 0.0, 0))
+        w.node.on_message(_stamped(w, fb.arbitration_id, fb.data, t), t)
+        read = t + 3 * ARRIVAL_TRUST_NS
+
+        def arrival(stamp: int | None) -> int:
+            return w.node.arrival_ns(_stamped(w, 0x700, b"", stamp), read)
+
+        assert arrival(read + 10**9) == read  # a stamp from the future: read time
+        assert arrival(t - 1) == read - ARRIVAL_TRUST_NS  # too old: the trust bound
+        assert abs(arrival(read - 5000) - (read - 5000)) < STAMP_RES_NS
+        assert arrival(None) == read
+        w.node.last_valid_ns = read - 100_000
+        assert arrival(read - 200_000) == read - 100_000  # not before the FEEDBACK ahead
+    finally:
+        w.close()
+
+
 def test_the_drives_safe_stop_latches_a_fault_with_the_law_frozen() -> None:
     w = Wire()
     try:

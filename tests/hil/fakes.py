@@ -68,6 +68,19 @@ class FakeDrive:
         end = now_ns() + round(tail_s * 1e9)
         wait_until(end, 0, poll)
 
+    def wait_for_reply(self, kind: type, tick: int, timeout_s: float) -> None:
+        """Receive (and record) until a reply of type `kind` for `tick` has come."""
+        end = time.monotonic() + timeout_s
+        seen = 0
+        while time.monotonic() < end:
+            _drain(self.inj.bus, self.received, 0.01)
+            for r in self.received[seen:]:
+                d = r.decoded()
+                if isinstance(d, kind) and getattr(d, "tick", None) == tick:
+                    return
+            seen = len(self.received)
+        raise AssertionError(f"no {kind.__name__} for tick {tick} in {timeout_s} s")
+
     def replies(self, kind: type) -> list[tuple[int, frames.AnyFrame]]:
         """Decoded received frames of one dataclass type, with arrival times."""
         out = []

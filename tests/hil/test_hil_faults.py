@@ -181,6 +181,44 @@ def test_controller_frame_log_holds_everything_injected(mixed) -> None:
     assert not missing_from_log(mixed.sent, mixed.logged)
 
 
+def test_a_paused_controller_does_not_take_its_own_pause_for_stale_feedback(
+        hil_env, tmp_path) -> None:
+    """The controller's process is held (SIGSTOP: as a write blocked on the disk or a
+    preempted vCPU holds it) for 1.5 stale windows right after it answered FEEDBACK(100);
+    the drive goes on at its rate, so FEEDBACK frames queue behind four foreign ones. The
+    bus was never silent: on resuming, the controller judges staleness by when each frame
+    arrived (its kernel stamp), not by when it read it, so nothing latches; it flags the
+    cycles it answered a period late instead. (CI32 on 12-24: FEEDBACK_STALE at tick 134
+    of the flood above, beside a busy process per core.)"""
+    n, pause, ticks = 10, 15, 200
+
+    def go(inj: Injector, child) -> FakeDrive:
+        fake = FakeDrive(inj, hil_env.rate_hz)
+
+        def hold_after_the_reply_to_100() -> None:
+            fake.wait_for_reply(frames.ForceCommand, 100, timeout_s=60.0)
+            os.kill(child.proc.pid, signal.SIGSTOP)
+
+        script: list[list] = [[(feedback(0.0, 0.0, k), "feedback")] for k in range(ticks)]
+        script[100] += [hold_after_the_reply_to_100,
+                        *[(unknown_id_frame(j), "unknown") for j in range(4)]]
+        script[100 + pause] += [lambda: os.kill(child.proc.pid, signal.SIGCONT)]
+        try:
+            fake.run(script, tail_s=0.3)
+        finally:
+            os.kill(child.proc.pid, signal.SIGCONT)
+        return fake
+
+    args = [*CTRL_ARGS, "--rate", repr(hil_env.rate_hz), "--stale-cycles", str(n)]
+    o = run_node(hil_env, tmp_path, "controller", args, go)
+    assert [e["tick"] for e in o.summary["fault_events"]] in ([], [ticks - 1]), o.log
+    assert o.summary["rx"]["rejected"]["UnknownId"] == 4
+    answered = _answered(o)
+    assert len(answered) == len(set(answered)) == ticks  # every tick, once
+    assert o.summary["behind"] >= pause // 2  # the queued cycles, answered late
+    assert not missing_from_log(o.sent, o.logged)
+
+
 def test_invalid_or_stopped_feedback_latches_zero_force_until_rearmed(hil_env, tmp_path
                                                                      ) -> None:
     n, rate = 5, hil_env.rate_hz

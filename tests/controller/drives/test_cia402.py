@@ -92,9 +92,9 @@ class Bench:
         self.ticks: list[int] = []
         orig = self.node._on_sample
 
-        def on_sample(sample, orig=orig):  # type: ignore[no-untyped-def]
+        def on_sample(sample, *rest, orig=orig):  # type: ignore[no-untyped-def]
             self.ticks.append(sample.tick)
-            orig(sample)
+            orig(sample, *rest)
 
         self.node._on_sample = on_sample  # type: ignore[method-assign]
 
