@@ -97,7 +97,8 @@ def _design_source(name: str) -> str:
     if name == "mass":
         return "identified m: the acceleration feed-forward m xd''"
     if name == "gamma":
-        return "thesis Gamma = 10 x identified m"
+        return ("thesis Gamma = 10 x identified m x kappa (breakaway alpha0 + alpha1 over "
+                "the thesis' 1.5 N)")
     return "identified"
 
 

@@ -339,16 +339,17 @@ class Section46Report:
 def why_infeasible(r: Section46Report, v0: float) -> list[str]:
     """One line per condition of the section 4.6 procedure that fails, with its numbers
     and what would satisfy it (empty when feasible and step 1 leaves a width)."""
-    m, b = r.margins, r.bounds
+    m = r.margins
     v_max = math.sqrt(max(0.0, r.eps0_max_possible ** 2 - 2.0))  # max_pe_level inverted
     lines = []
     if not m.condition_i:
         lines.append(
             f"condition (i) fails: lambda'_Q = lambda_Qmin - 2 lambda_Pmax b_max d_max = "
-            f"{m.lambda_q_prime:.4g} < 0; it needs lambda_Qmin / lambda_Pmax > 2 d_max = "
+            f"{m.lambda_q_prime:.4g} < 0; it needs lambda_Qmin / lambda_Pmax > 2 b_max d_max = "
             f"{r.ratio_needed:.4g} /s, the best Q reaches {r.best_ratio:.4g} /s (at most "
             f"2 alpha(A) = {2 * r.alpha_a:.4g} /s with these gains). No p.e. changes this: "
-            f"it needs gains whose closed loop decays faster than d_max = {b.d_max:.4g} /s "
+            f"it needs gains whose closed loop decays faster than b_max d_max = "
+            f"{r.ratio_needed / 2:.4g} /s "
             f"(alpha(A) now {r.alpha_a:.4g} /s), or a plant with a smaller Lipschitz bound "
             "d_max = sigma0 sigma1 eps_max / alpha0")
     if not r.eps0_required_lipschitz < r.eps0_max_possible:
@@ -380,19 +381,21 @@ def section_4_6_report(design: LyapunovDesign, alpha0: float, alpha1: float, sig
     """Evaluate conditions (i), (ii) lower bound and step 1 of theorem 4.6.1.
 
     eps0_required_bounded_only drops the Lipschitz part (d_max = 0) and uses the best
-    Q for it, gamma' >= 2 / best_ratio: a lower bound no choice of Q can beat.
+    Q for it, gamma' >= 2 / best_ratio: a lower bound no choice of Q can beat. The
+    friction's bounds enter through b_max = 1 / m (`design.mass`).
     """
     b = disturbance_bounds(alpha0, alpha1, sigma0, sigma1, vc, z0)
-    m = lyapunov_margins(design, b.d_max)
+    b_max = 1.0 / design.mass
+    m = lyapunov_margins(design, b.d_max, b_max)
     best = best_rate_ratio(design.a, progress=progress)
-    vp = v_prime_max(b, v_d_max)
+    vp = v_prime_max(b, v_d_max, b_max)
     fp = f_p_min(v_max, v0, vc)
     return Section46Report(
         bounds=b, margins=m, alpha_a=decay_rate(design.a), best_ratio=best,
-        ratio_needed=2.0 * b.d_max,
+        ratio_needed=2.0 * b_max * b.d_max,
         v_prime=vp,
         eps0_required_lipschitz=required_pe_level(m.gamma_prime, vp),
-        eps0_required_bounded_only=required_pe_level(2.0 / best, b.nu_max),
+        eps0_required_bounded_only=required_pe_level(2.0 / best, b_max * b.nu_max),
         eps0_max_possible=max_pe_level(v_max),
         fpmin=fp,
         delta0_max=max_subinterval_width(fp, vdot_max),

@@ -63,7 +63,7 @@ def design_report(task_name: str, tones: tuple[Tone, ...], params: ControllerPar
     samples = [ref.sample(float(t)) for t in ts]
     vd_max = max(abs(s.vd) for s in samples)
     ad_max = max(abs(s.ad) for s in samples)
-    d = design(params.kp, params.kd, params.ki, params.q_diag)
+    d = design(params.kp, params.kd, params.ki, params.q_diag, params.mass)
     r = section_4_6_report(d, plant.alpha0, plant.alpha1, plant.sigma0, plant.sigma1,
                            params.v0, params.vc, v_d_max=vd_max, v_max=vd_max,
                            vdot_max=ad_max, progress=progress)

@@ -2,6 +2,8 @@
 
     u          = uL + theta_hat . w(v)                         (eq. 3.2, 3.5)
     theta_hat' = Gamma w(v) s,   s = b_e^T P e                 (eq. 3.10, Gamma = I there)
+(for a mass m, `ControllerParams.mass`: s = (b_e / m)^T P e with A of the gains over m,
+controller/law/lyapunov.py)
     e          = [ integral(xd - x), xd - x, xd' - v ]         (eq. 3.1)
 
 Discretisation (what firmware does): forward Euler at the period dt. At tick k the PID
@@ -69,7 +71,7 @@ class AdaptiveCompensator:
         self.params = p = params or ControllerParams()
         self.dt = dt
         self.pid = PID(p, dt)
-        self.pb = pb_row(p.kp, p.kd, p.ki, p.q_diag)
+        self.pb = pb_row(p.kp, p.kd, p.ki, p.q_diag, p.mass)
         self.gamma = p.gamma_diag
         self.theta0 = p.theta0
         self.theta: Vec3 = self.theta0

@@ -6,6 +6,11 @@
 
 (the sign of the forcing follows from m = 1, u = uL + F_hat: e3' = xd'' - (u - F)).
 The adaptive law uses the row b_e^T P, i.e. the last row of P.
+
+For a mass m (u = m xd'' + ..., `ControllerParams.mass`) the same error vector obeys
+m e3' = -ki e1 - kp e2 - kd e3 + (F - F_hat): A is the companion matrix of the gains over
+m and the forcing is b_e / m, so the row is (b_e / m)^T P with that A (`design(...,
+mass=m)`). Gains scaled by m (kp = 3 m, ...) give the thesis' A and P, and the row over m.
 """
 
 from __future__ import annotations
@@ -95,11 +100,17 @@ class LyapunovDesign:
     a: np.ndarray
     q: np.ndarray
     p: np.ndarray
+    mass: float = 1.0  # the forcing is b_e / mass
+
+    @property
+    def b(self) -> np.ndarray:
+        """The forcing vector b_e / m."""
+        return B_E / self.mass
 
     @property
     def pb_row(self) -> tuple[float, float, float]:
-        """b_e^T P (3 floats): s = pb_row . e in eq. 3.10."""
-        r = B_E @ self.p
+        """(b_e / m)^T P (3 floats): s = pb_row . e in eq. 3.10."""
+        r = self.b @ self.p
         return (float(r[0]), float(r[1]), float(r[2]))
 
     @property
@@ -118,16 +129,21 @@ class LyapunovDesign:
 
 
 def design(kp: float, kd: float, ki: float,
-           q_diag: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> LyapunovDesign:
-    """Lyapunov design for PID gains (kp, kd, ki) and Q = diag(q_diag)."""
-    a = error_matrix(kp, kd, ki)
+           q_diag: tuple[float, float, float] = (1.0, 1.0, 1.0), mass: float = 1.0
+           ) -> LyapunovDesign:
+    """Lyapunov design for PID gains (kp, kd, ki), Q = diag(q_diag) and mass m: A of the
+    gains over m (the same floats for m = 1)."""
+    if not mass > 0.0:
+        raise ValueError(f"mass must be > 0, got {mass!r}")
+    a = error_matrix(kp / mass, kd / mass, ki / mass)
     q = np.diag(np.asarray(q_diag, dtype=float))
-    return LyapunovDesign(a, q, lyapunov_p(a, q))
+    return LyapunovDesign(a, q, lyapunov_p(a, q), mass)
 
 
 @functools.lru_cache(maxsize=4096)
 def pb_row(kp: float, kd: float, ki: float,
-           q_diag: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> tuple[float, float, float]:
-    """b_e^T P for the adaptive law (eq. 3.10); cached (the exact solve takes ~1 ms, and
-    a study builds thousands of compensators with the same gains)."""
-    return design(kp, kd, ki, q_diag).pb_row
+           q_diag: tuple[float, float, float] = (1.0, 1.0, 1.0), mass: float = 1.0
+           ) -> tuple[float, float, float]:
+    """(b_e / m)^T P for the adaptive law (eq. 3.10); cached (the exact solve takes ~1 ms,
+    and a study builds thousands of compensators with the same gains)."""
+    return design(kp, kd, ki, q_diag, mass).pb_row

@@ -84,3 +84,23 @@ def test_exact_solve_agrees_with_scipy_and_is_correctly_rounded(gains, q) -> Non
     if gains == (3.0, 6.0, 4.0) and q == (1.0, 1.0, 1.0):
         assert pb_row(*gains) == tuple(float(Fraction(n, d)) for n, d in
                                        ((1, 8), (19, 28), (11, 56)))
+
+
+def test_for_a_mass_the_design_is_that_of_the_gains_over_m_forced_through_b_e_over_m(
+        ) -> None:
+    """m e3' = -ki e1 - kp e2 - kd e3 + (F - F_hat): with the gains scaled by m = 2.5
+    (exact in binary), A and P are the thesis' and the row is the thesis' over m. Before,
+    the row of a unit mass with gains 7.5, 15, 10 was used: A with other poles."""
+    m = 2.5
+    unit, massive = design(3.0, 6.0, 4.0), design(7.5, 15.0, 10.0, mass=m)
+    assert np.array_equal(massive.a, unit.a) and np.array_equal(massive.p, unit.p)
+    assert pb_row(7.5, 15.0, 10.0, mass=m) == tuple(x / m for x in pb_row(3.0, 6.0, 4.0))
+    assert pb_row(7.5, 15.0, 10.0, mass=m) != pb_row(7.5, 15.0, 10.0)
+    # the error dynamics of the mass: e3' = (xd'' m - uL) / m with uL = m xd'' + PID
+    e, ad = np.array([0.3, -0.2, 0.7]), 1.5
+    u_lin = m * ad + 15.0 * e[2] + 7.5 * e[1] + 10.0 * e[0]
+    assert massive.a[2] @ e == pytest.approx(ad - u_lin / m)
+    assert massive.b.tolist() == [0.0, 0.0, 1.0 / m]
+    assert design(3.0, 6.0, 4.0, mass=1.0).pb_row == unit.pb_row  # m = 1: the same bits
+    with pytest.raises(ValueError, match="mass must be > 0"):
+        design(3.0, 6.0, 4.0, mass=0.0)
