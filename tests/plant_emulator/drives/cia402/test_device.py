@@ -4,9 +4,11 @@ SYNC and PDOs, a python-can reader for what the drive sends)."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import math
+import statistics
 import subprocess
 import sys
 import threading
@@ -201,19 +203,34 @@ def test_record_columns_extend_the_friction_hil_drives() -> None:
                                                           "sync_counter")
 
 
+def _beats(rig: Rig, hb: int, start: int, n: int) -> list[can.Message]:
+    """Heartbeats start .. start + n - 1 of the drive, waited for (30 s)."""
+
+    def got() -> list[can.Message] | None:
+        beats = rig.frames(hb)[start:start + n]
+        return beats if len(beats) == n else None
+
+    return rig.wait_for(got, f"{n} heartbeats", 30.0)
+
+
+def _median_interval(msgs: list[can.Message]) -> float:
+    """The median of the intervals between the frames' send stamps."""
+    return statistics.median(b.timestamp - a.timestamp for a, b in itertools.pairwise(msgs))
+
+
 def test_boot_up_then_pre_operational_with_the_heartbeat_per_0x1017(rig: Rig) -> None:
     hb = cob.heartbeat_id(NID)
     first = rig.frames(hb)[0]
     assert bytes(first.data) == b"\x00"  # boot-up
     assert rig.state() is State.SWITCH_ON_DISABLED  # NOT READY TO SWITCH ON passed by itself
-    time.sleep(0.35)
-    beats = [m for m in rig.frames(hb)[1:]]
-    assert 2 <= len(beats) <= 5 and {bytes(m.data) for m in beats} == {b"\x7f"}  # 100 ms
+    # the period from the beats' stamps (median interval), not a count in a window of
+    # wall-clock time that a starved producer thread on a loaded machine would miss
+    beats = _beats(rig, hb, 1, 4)
+    assert {bytes(m.data) for m in beats} == {b"\x7f"}
+    assert 0.07 <= _median_interval(beats) <= 0.15  # 100 ms
     rig.write(eds.HEARTBEAT_PRODUCER, 0, 20)
-    rig.new_frames()
-    time.sleep(0.3)
-    fast = [m for m in rig.new_frames() if m.arbitration_id == hb]
-    assert len(fast) >= 8
+    fast = _beats(rig, hb, len(rig.frames(hb)) + 1, 9)  # after the first of the new period
+    assert 0.014 <= _median_interval(fast) <= 0.03  # 20 ms
     rig.nmt(NmtCommand.START)
     rig.wait_for(lambda: bytes(rig.frames(hb)[-1].data) == b"\x05", "heartbeat OPERATIONAL")
     rig.nmt(NmtCommand.STOP)
