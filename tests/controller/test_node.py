@@ -256,6 +256,43 @@ def test_a_frames_arrival_stays_between_the_last_feedback_and_its_read() -> None
         w.close()
 
 
+def test_a_pause_after_an_empty_wait_is_not_taken_for_silence_on_the_bus() -> None:
+    """After FEEDBACK(0) a wait for a frame ends empty (at the latest at the stale
+    deadline, 10 periods of 1 ms); before the node reads the clock its process is held
+    for 30 periods, and FEEDBACK(1..30) queue meanwhile. The socket was empty only until
+    the wait's end, and that is when staleness is judged: no fault, every FEEDBACK taken.
+    Judged at the read after the pause, it latched FEEDBACK_STALE ("for 40.6 ms"). (The
+    hold stays well under the 128 periods after which the tick is resynchronised.)"""
+    w = Wire(ticks=31, stale_cycles=10, idle_exit=5.0)
+    recv, sent, held = w.bus.recv, [], []
+
+    def feedback(k: int) -> can.Message:
+        frame = frames.encode_feedback(frames.Feedback(0.0, 0.0, k))
+        return can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
+                           is_extended_id=False)
+
+    def held_after_an_empty_wait(timeout: float | None = None) -> can.Message | None:
+        if not sent:  # FEEDBACK(0) when the node first waits (not queued before run)
+            sent.append(0)
+            w.probe.send(feedback(0))
+        msg = recv(timeout)
+        if msg is None and w.node.tick == 0 and not held:
+            held.append(timeout)
+            for k in range(1, 31):
+                w.probe.send(feedback(k))
+            time.sleep(30 * PERIOD_NS / 1e9)  # the process held: a write blocked, ...
+        return msg
+
+    w.bus.recv = held_after_an_empty_wait  # type: ignore[method-assign]
+    try:
+        w.node.run()
+        assert len(held) == 1
+        assert w.node.fault_events == [], w.node.fault_events
+        assert [r[0] for r in w.node.rows] == list(range(31))
+    finally:
+        w.close()
+
+
 def test_the_drives_safe_stop_latches_a_fault_with_the_law_frozen() -> None:
     w = Wire()
     try:
@@ -302,10 +339,11 @@ def test_the_node_sends_zero_force_and_safe_stop_whenever_it_ends(how: str) -> N
         data=frames.encode_feedback(frames.Feedback(0.01, 0.0, k)).data,
         is_extended_id=False)) for k in range(30)], daemon=True)
     if how == "signal":
-        def stop_at_10(msg: can.Message, rx_ns: int, orig=w.node.on_message) -> None:
-            orig(msg, rx_ns)
+        def stop_at_10(msg: can.Message, rx_ns: int, orig=w.node.on_message) -> int:
+            arrival_ns = orig(msg, rx_ns)
             if w.node.tick == 10:
                 raise Stop(15)
+            return arrival_ns
         w.node.on_message = stop_at_10  # type: ignore[method-assign]
     feeder.start()
     try:
