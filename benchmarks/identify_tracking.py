@@ -22,12 +22,10 @@ import argparse
 import dataclasses
 import sys
 
-import numpy as np
-
 from controller.analysis.identify_design import design_for
 from controller.analysis.identify_fit import identify
 from controller.bench.identify_run import run_identification
-from controller.bench.metrics import second_half
+from controller.bench.metrics import max_abs_error_cmd
 from controller.bench.scenario import Scenario, run_scenario
 from controller.bench.summary import Metrics
 from controller.law.experiments import Window, plan_experiments
@@ -90,8 +88,7 @@ def run(task: str, tone: Tone, plant: PlantParams, params: ControllerParams,
     s = Scenario(task, "adaptive", duration=duration, pe=(tone,), plant=plant,
                  params=params)
     trace, summary = run_scenario(s)
-    h = second_half(trace)
-    return summary.metrics, float(np.max(np.abs(trace["xd"][h] - trace["x"][h])))
+    return summary.metrics, max_abs_error_cmd(trace)
 
 
 if __name__ == "__main__":

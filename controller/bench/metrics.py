@@ -42,6 +42,13 @@ def summarize(trace: Trace, vc: float = 1e-4) -> Metrics:
     )
 
 
+def max_abs_error_cmd(trace: Trace) -> float:
+    """Second-half max |xd - x|: the loop's own tracking error (eq. 3.1, xd with the p.e.),
+    beside `Metrics.rms_error_cmd_m`."""
+    h = second_half(trace)
+    return float(np.max(np.abs(trace["xd"][h] - trace["x"][h])))
+
+
 def stick_episodes(trace: Trace, vc: float = 1e-4, min_duration: float = 0.2
                    ) -> list[tuple[float, float, float]]:
     """Intervals where |v| < vc for at least `min_duration` s: (t_start, t_end, error).

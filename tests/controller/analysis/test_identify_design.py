@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from controller.analysis.identify_design import design_for, friction_scale, loop_params
-from controller.bench.metrics import second_half
+from controller.bench.metrics import max_abs_error_cmd
 from controller.bench.scenario import Scenario, run_scenario
 from controller.law.params import ControllerParams
 from controller.law.reference import Tone
@@ -71,12 +71,7 @@ def test_the_designed_loop_tracks_the_issues_axis_better_than_the_thesis_loop_it
         ref_trace, ref = _run(task, tone, PlantParams(), ControllerParams())
         got_trace, got = _run(task, tone, axis, designed)
         _, naive = _run(task, tone, axis, ControllerParams())
-
-        def max_cmd(tr) -> float:
-            h = second_half(tr)
-            return float(np.max(np.abs(tr["xd"][h] - tr["x"][h])))
-
-        assert max_cmd(got_trace) <= max_cmd(ref_trace), task
+        assert max_abs_error_cmd(got_trace) <= max_abs_error_cmd(ref_trace), task
         assert got.metrics.rms_error_cmd_m <= ref.metrics.rms_error_cmd_m, task
         assert 3 * got.metrics.max_abs_error_m < naive.metrics.max_abs_error_m, task
         assert 3 * got.metrics.rms_error_m < naive.metrics.rms_error_m, task

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from controller.bench.closed_loop import Trace
-from controller.bench.metrics import estimate_drift, second_half, stick_episodes, summarize
+from controller.bench.metrics import (
+    estimate_drift,
+    max_abs_error_cmd,
+    second_half,
+    stick_episodes,
+    summarize,
+)
 
 
 def _trace(n: int = 1000, dt: float = 1e-3, **cols: np.ndarray) -> Trace:
@@ -52,3 +58,6 @@ def test_error_against_the_command_uses_xd_not_xd_nom() -> None:
     n = 1000
     m = summarize(_trace(xd=np.full(n, 0.02), xd_nom=np.full(n, 0.01)))
     assert m.rms_error_m == pytest.approx(0.01) and m.rms_error_cmd_m == pytest.approx(0.02)
+    xd = np.full(n, 0.02)
+    xd[n // 2 - 1], xd[n - 1] = 0.5, -0.03  # the first half does not count
+    assert max_abs_error_cmd(_trace(xd=xd, xd_nom=np.full(n, 0.01))) == 0.03
